@@ -65,6 +65,12 @@ class OptiTrackConfig:
     cluster_cell: float = 0.10  # ground-plane connectivity cell (m); 0 = keep every point of the rough box
     cluster_keep_radius: float = 0.30  # keep components with a point this close to the helmet (x-y, m)
     floor_margin: float = 0.10  # points lower than floor + margin are floor, not person
+    # The outermost LiDAR hits lie inside the body's true extent: each face moves out by this many column spacings
+    # (2 pi / lidar_columns rad at the person's range), and the length by a further margin for the striding feet,
+    # which the low beams sample sparsely. Chosen on the simulator val split (optitrack_check), confirmed on test.
+    face_margin_columns: float = 0.5
+    lidar_columns: int = 1024
+    length_margin: float = 0.05
     min_points: int = 5
     min_length: float = 0.25
     min_width: float = 0.30
@@ -136,7 +142,8 @@ def _rough_box(helmet_lidar: np.ndarray, cfg: OptiTrackConfig) -> np.ndarray:
 def refine_box(box: np.ndarray, points: np.ndarray, cfg: OptiTrackConfig) -> tuple[np.ndarray, int]:
     """Shrink ``box`` (7,) in its own x/y axes to the outermost person points inside it; returns (box, n_points).
 
-    Keeps z and height. Extents below the minimum grow away from the sensor (the unobserved far side).
+    Keeps z and height. Faces move out by the sampling margins of ``cfg``; extents still below the minimum grow
+    away from the sensor (the unobserved far side).
     """
     inside = points_in_boxes(points, box[None])[:, 0] & (points[:, 2] > -cfg.lidar_height + cfg.floor_margin)
     pts = _helmet_component(points[inside, :3], box, cfg)
@@ -147,12 +154,16 @@ def refine_box(box: np.ndarray, points: np.ndarray, cfg: OptiTrackConfig) -> tup
     local = np.column_stack([rel[:, 0] * c + rel[:, 1] * s, -rel[:, 0] * s + rel[:, 1] * c])
     lo, hi = local.min(axis=0), local.max(axis=0)
     sensor_local = np.array([-box[0] * c - box[1] * s, box[0] * s - box[1] * c])  # LiDAR origin in box axes
+    face_margin = cfg.face_margin_columns * (2 * np.pi / cfg.lidar_columns) * float(np.hypot(box[0], box[1]))
     for k, min_ext in enumerate((cfg.min_length, cfg.min_width)):
         if cfg.mirror_far_side:  # the box origin is the helmet: mirror the near face onto the unseen side
             if sensor_local[k] < (lo[k] + hi[k]) / 2:
                 hi[k] = max(hi[k], -lo[k])
             else:
                 lo[k] = min(lo[k], -hi[k])
+        margin = face_margin + (cfg.length_margin / 2 if k == 0 else 0.0)
+        lo[k] -= margin
+        hi[k] += margin
         grow = min_ext - (hi[k] - lo[k])
         if grow > 0:
             if sensor_local[k] < (lo[k] + hi[k]) / 2:  # sensor on the low side: grow the high side

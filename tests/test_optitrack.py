@@ -1,4 +1,4 @@
-"""OptiTrack auto-annotation on hand-made logs (the simulator end-to-end check lives in test_sim_optitrack.py)."""
+"""OptiTrack auto-annotation on hand-made logs (the simulator end-to-end check lives in test_sim.py)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,6 +11,8 @@ from runtime.iou import iou_3d
 from runtime.transforms import rot_to_quat, rot_z
 
 HEADER = "timestamp,body,x,y,z,qx,qy,qz,qw\n"
+# _surface_points samples the box faces exactly, not through a LiDAR's discrete rays: no sampling margins.
+EXACT = dict(face_margin_columns=0.0, length_margin=0.0)
 
 
 def _row(t: float, body: str, pos, yaw: float = 0.0) -> str:
@@ -31,7 +33,7 @@ def _surface_points(box: np.ndarray, n: int = 4000, seed: int = 0) -> np.ndarray
 
 
 def test_end_to_end_on_a_synthetic_person(tmp_path: Path) -> None:
-    cfg = OptiTrackConfig()
+    cfg = OptiTrackConfig(**EXACT)
     robot_pos, robot_yaw = np.array([2.0, 1.0, 0.5]), 0.3  # LiDAR 0.5 m above the floor (world z = 0)
     person_world = np.array([6.0, 3.0])
     person_yaw_world = 1.0
@@ -54,12 +56,24 @@ def test_end_to_end_on_a_synthetic_person(tmp_path: Path) -> None:
 
 
 def test_refine_grows_unobserved_side_away_from_sensor() -> None:
-    cfg = OptiTrackConfig(min_length=0.3)
+    cfg = OptiTrackConfig(min_length=0.3, **EXACT)
     gt = np.array([5.0, 0.0, 0.4, 0.3, 0.5, 1.8, 0.0])
     pts = _surface_points(gt)
     front = pts[pts[:, 0] <= 4.86]  # only the face toward the sensor (x = 4.85)
     box, _ = refine_box(np.array([5.0, 0.0, 0.4, 1.0, 1.0, 1.8, 0.0]), front, cfg)
     assert box[3] == pytest.approx(0.3) and box[0] > 4.85 + 0.1  # grown away from the LiDAR at the origin
+
+
+def test_refine_adds_the_lidar_sampling_margins() -> None:
+    cfg = OptiTrackConfig(face_margin_columns=0.5, lidar_columns=1024, length_margin=0.05, mirror_far_side=False)
+    gt = np.array([8.0, 0.0, 0.4, 0.6, 0.45, 1.8, 0.0])
+    pts = _surface_points(gt)
+    box, _ = refine_box(np.array([8.0, 0.0, 0.4, 1.0, 1.0, 1.8, 0.0]), pts, cfg)
+    face = 0.5 * 2 * np.pi / 1024 * 8.0  # half a column spacing at 8 m, on each face
+    span = np.ptp(pts[:, :2], axis=0)
+    assert box[3] == pytest.approx(span[0] + 2 * face + 0.05)
+    assert box[4] == pytest.approx(span[1] + 2 * face)
+    assert box[:2] == pytest.approx(gt[:2], abs=1e-2)  # margins are symmetric: the centre stays
 
 
 def test_sync_tolerance_rejects_far_pairs(tmp_path: Path) -> None:
@@ -108,7 +122,7 @@ def test_annotate_sequence_writes_robot_and_kitti_labels(tmp_path: Path) -> None
     (tmp_path / "m.csv").write_text(rows)
     T_rect = np.eye(4)
     counts = annotate_sequence(tmp_path / "raw" / "seq", tmp_path / "m.csv", tmp_path / "out",
-                               kitti_calib_rect_from_lidar=T_rect)
+                               cfg=OptiTrackConfig(**EXACT), kitti_calib_rect_from_lidar=T_rect)
     assert counts == {"labelled": 2, "rejected_unsynced": 1, "boxes": 2}
     out = RobotSequence(tmp_path / "out" / "seq")
     assert len(out) == 2 and iou_3d(out[0].boxes.boxes, gt[None])[0, 0] > 0.9
@@ -124,7 +138,7 @@ def _two_helmets(tmp_path: Path, a_xy, b_xy, height: float = 1.78):
 
 def test_points_of_a_neighbour_go_to_the_nearest_helmet(tmp_path: Path) -> None:
     """Two people 0.55 m apart: each rough box holds part of the other, each refined box only its person."""
-    cfg = OptiTrackConfig(cluster_cell=0.0)  # ownership alone
+    cfg = OptiTrackConfig(cluster_cell=0.0, **EXACT)  # ownership alone
     ga = np.array([5.0, 0.0, 0.39, 0.35, 0.45, 1.78, 0.0])
     gb = np.array([5.0, 0.55, 0.39, 0.35, 0.45, 1.78, 0.0])
     pts = np.vstack([_surface_points(ga, seed=1), _surface_points(gb, seed=2)])
@@ -138,7 +152,7 @@ def test_a_wall_behind_a_person_is_cut_off_by_the_connectivity_step(tmp_path: Pa
     wall = np.column_stack([np.full(3000, 5.38), rng.uniform(-2, 2, 3000), rng.uniform(-0.4, 1.5, 3000)])
     pts = np.vstack([_surface_points(gt), wall])
     mocap = _two_helmets(tmp_path, gt[:2], [20.0, 20.0])
-    kept, _ = annotate_scan(pts, 1.0, mocap, OptiTrackConfig())
-    merged, _ = annotate_scan(pts, 1.0, mocap, OptiTrackConfig(cluster_cell=0.0))
+    kept, _ = annotate_scan(pts, 1.0, mocap, OptiTrackConfig(**EXACT))
+    merged, _ = annotate_scan(pts, 1.0, mocap, OptiTrackConfig(cluster_cell=0.0, **EXACT))
     assert iou_3d(kept.boxes[:1], gt[None])[0, 0] > 0.9
     assert iou_3d(merged.boxes[:1], gt[None])[0, 0] < 0.8  # without it the wall stretches the box

@@ -378,3 +378,15 @@ def test_in_memory_iterator_and_render(tmp_path: Path) -> None:
     assert len(samples) == 3 and not any(tmp_path.iterdir())  # nothing written
     out = plot_sample(samples[0], tmp_path / "frame.png")
     assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_optitrack_check_scores_the_auto_boxes_against_ground_truth(tmp_path: Path) -> None:
+    """The end-to-end check (datasets.sim.optitrack_check) on a tiny split: one IoU per labelled person."""
+    from datasets.sim.optitrack_check import check_split
+
+    cfg = _tiny(tmp_path)
+    res = check_split(cfg, "test", progress=False)
+    s = res.summary(min_points=30)
+    assert len(res.ious) == len(res.num_points) > 0 and res.rejected_scans == 0
+    assert s["people"] == sum(s["histogram"].values()) > 0
+    assert s["mean_iou"] > 0.5 and s["fraction_iou_ge"] >= 0.75
