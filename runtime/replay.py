@@ -1,48 +1,39 @@
-"""Replay a recording through :class:`runtime.pipeline.Pipeline`: tracks CSV, bird's-eye-view images, latency.
+"""Replay frames through :class:`runtime.pipeline.Pipeline`: tracks CSV, bird's-eye-view images, latency.
 
-Usage::
+:func:`replay` takes any iterable of ``(frame_id, Frame)``, e.g. the robot's own driver loop. The command line
+that reads recordings from disk (robot-format sequences, rosbags) is :mod:`datasets.replay`
+(``python -m datasets.replay``), since reading files is ``datasets``' job and ``runtime`` imports neither
+``datasets`` nor ``models``.
 
-    python -m runtime.replay --export-dir outputs/export --sequence data/robot/seq_000 --out outputs/replay
-    python -m runtime.replay --export-dir outputs/export --bag run.bag --out outputs/replay --frames 200 --lidar-only
-
-Input: a robot-format sequence folder (``datasets.robot_format``; its own ``calib/rig.json`` is the rig unless
-``--rig`` is given) or a rosbag, first converted into ``OUT/bag_import/<bag name>`` by
-``datasets.rosbag_import``. Both readers are imported inside the functions that need them (``runtime`` never
-imports ``datasets`` at module import time); that path imports numpy, OpenCV, ``rosbags`` (bags only) and
-``runtime``, never torch or open3d (a test checks it with those imports blocked).
-
-Output in ``OUT``:
+Output in ``out_dir``:
 
 * ``tracks.csv``: one row per reported track and frame: ``frame, frame_id, timestamp`` (s), ``id``,
-  ``x, y, z, l, w, h, yaw`` (world frame = the sequence's ``poses.txt`` frame, m / rad, z at the box centre),
+  ``x, y, z, l, w, h, yaw`` (world frame = the frames' pose frame, m / rad, z at the box centre),
   ``vx, vy`` (m/s, world frame), ``confidence``.
-* ``bev/<frame_id>.png`` (or ``bev.mp4`` with ``--video``): the world frame seen from above, centred on the
+* ``bev/<frame_id>.png`` (or ``bev.mp4`` with ``video=True``): the world frame seen from above, centred on the
   robot, x to the right and y up; LiDAR points grey, the robot a white triangle, detections thin (LiDAR green,
   camera blue), tracks filled boxes coloured by id with their id, velocity arrow and a trail of past centres.
-* ``summary.json``: frames, skips, per-module latency (ms); the latency table is also printed.
+* ``summary.json``: frames, skips, per-module latency (ms).
 """
 from __future__ import annotations
 
-import argparse
 import colorsys
 import csv
 import json
 import logging
-import sys
 from collections import deque
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable
 
 import cv2
 import numpy as np
 
 from .boxes import bev_corners
-from .calib import RigCalib
 from .fusion import SOURCE_LIDAR
-from .pipeline import Frame, Pipeline, format_latency
+from .pipeline import Frame, Pipeline
 from .transforms import apply_se3
 
-__all__ = ["CSV_COLUMNS", "BevRenderer", "TrackCsv", "read_sequence", "import_bag", "replay", "main"]
+__all__ = ["CSV_COLUMNS", "BevRenderer", "TrackCsv", "id_colour", "replay"]
 
 logger = logging.getLogger(__name__)
 
@@ -164,52 +155,6 @@ class TrackCsv:
         self._fh.close()
 
 
-# --------------------------------------------------------------------------------------------- inputs
-
-
-def read_sequence(path: str | Path, frames: int | None = None, load_images: bool = True,
-                  load_depth: bool = True) -> tuple[RigCalib, Iterator[tuple[str, Frame]]]:
-    """A robot-format sequence -> ``(its rig, iterator of (frame_id, Frame))`` over the first ``frames`` frames."""
-    from datasets.robot_format import RobotSequence  # lazily: runtime does not import datasets at import time
-
-    seq = RobotSequence(path, load_images=load_images, load_depth=load_depth)
-    n = len(seq) if frames is None else min(int(frames), len(seq))
-
-    def frames_iter() -> Iterator[tuple[str, Frame]]:
-        for i in range(n):
-            sample = seq[i]
-            yield sample.frame_id, Frame.from_sample(sample)
-
-    logger.info("replay: %s, %d of %d frames, cameras %s", path, n, len(seq), seq.rig.names)
-    return seq.rig, frames_iter()
-
-
-def import_bag(bag: str | Path, out_root: str | Path, rig: str | Path | None = None,
-               lidar_topic: str | None = None, odom_topic: str | None = None) -> Path:
-    """Convert a rosbag into ``out_root/<bag stem>`` (robot format) unless already there; returns that folder.
-
-    Topics: ``datasets.rosbag_import.RosbagImportConfig``'s defaults, ``lidar_topic`` / ``odom_topic`` replaced
-    when given (``odom_topic=""``: no odometry, identity poses).
-    """
-    bag = Path(bag)
-    name = bag.stem.replace(" ", "_") or "bag"
-    dest = Path(out_root) / name
-    if (dest / "meta.json").is_file():
-        logger.info("replay: reusing the import of %s in %s", bag, dest)
-        return dest
-    from datasets.rosbag_import import RosbagImportConfig  # lazily, see read_sequence
-    from datasets.rosbag_import import import_bag as _import
-
-    cfg = RosbagImportConfig()
-    if lidar_topic is not None:
-        cfg.lidar_topic = lidar_topic
-    if odom_topic is not None:
-        cfg.odom_topic = odom_topic or None
-    stats = _import(bag, out_root, name, cfg, rig=None if rig is None else RigCalib.load(rig))
-    logger.info("replay: imported %s -> %s (%d frames, skipped %s)", bag, dest, stats.frames, dict(stats.skipped))
-    return dest
-
-
 # --------------------------------------------------------------------------------------------- replay
 
 
@@ -278,53 +223,3 @@ def _render(renderer: BevRenderer, pipeline: Pipeline, frame: Frame, tracks: np.
         pts = pts[np.isfinite(pts[:, :3]).all(axis=1)]
     caption = f"{fid}  t={frame.timestamp:.2f}s  tracks={len(tracks)}" + ("" if fresh else "  (frame ignored)")
     return renderer.render(pose, pts, tracks, lid, cam, pose[2, 3] - pipeline.rig.lidar_height, caption)
-
-
-# --------------------------------------------------------------------------------------------- CLI
-
-
-def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m runtime.replay", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--export-dir", required=True, type=Path, help="export.py output (runtime.json + ONNX files)")
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sequence", type=Path, help="robot-format sequence folder")
-    src.add_argument("--bag", type=Path, help="ROS 1 .bag or ROS 2 bag folder (imported into OUT/bag_import)")
-    ap.add_argument("--out", required=True, type=Path, help="output folder")
-    ap.add_argument("--frames", type=int, default=None, help="replay only the first N frames")
-    mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--lidar-only", action="store_true")
-    mode.add_argument("--camera-only", action="store_true")
-    ap.add_argument("--rig", type=Path, default=None, help="rig JSON (default: the sequence's calib/rig.json; for a "
-                    "bag: the Jackal rig with the bag's CameraInfo intrinsics)")
-    ap.add_argument("--lidar-topic", default=None, help="bag only: PointCloud2 topic (default /ouster/points)")
-    ap.add_argument("--odom-topic", default=None, help="bag only: Odometry topic (default /odometry/filtered; "
-                    "'' for none)")
-    ap.add_argument("--video", action="store_true", help="write OUT/bev.mp4 instead of PNGs")
-    ap.add_argument("--no-bev", action="store_true", help="write no images")
-    ap.add_argument("--bev-range", type=float, default=12.0, help="half-width of the BEV view (m)")
-    ap.add_argument("--log-level", default="INFO")
-    return ap.parse_args(argv)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = _parse(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    seq_dir = args.sequence if args.sequence is not None else import_bag(
-        args.bag, args.out / "bag_import", args.rig, args.lidar_topic, args.odom_topic)
-    rig, frames = read_sequence(seq_dir, args.frames, load_images=not args.lidar_only,
-                                load_depth=not args.lidar_only)
-    if args.rig is not None:
-        rig = RigCalib.load(args.rig)
-    lidar = True if args.lidar_only else (False if args.camera_only else None)
-    camera = True if args.camera_only else (False if args.lidar_only else None)
-    with Pipeline.from_export(args.export_dir, rig=rig, enable_lidar=lidar, enable_camera=camera) as pipeline:
-        summary = replay(frames, pipeline, args.out, bev=not args.no_bev, video=args.video,
-                         bev_range=args.bev_range)
-    sys.stdout.write(format_latency(summary["latency_ms"]) + "\n")
-    sys.stdout.write(f"{summary['frames']} frames, {summary['track_rows']} track rows, skips {summary['skips']}; "
-                     f"wrote {args.out}\n")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

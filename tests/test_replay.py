@@ -1,4 +1,5 @@
-"""runtime.replay: a tiny simulated robot-format sequence replayed with oracle fake detectors."""
+"""runtime.replay and its file CLI datasets.replay: a tiny simulated robot-format sequence replayed with oracle
+fake detectors."""
 from __future__ import annotations
 
 from _isolation import block_prelude
@@ -17,7 +18,8 @@ import numpy as np
 import pytest
 
 from runtime.pipeline import Pipeline
-from runtime.replay import CSV_COLUMNS, main, read_sequence, replay
+from datasets.replay import main, read_sequence
+from runtime.replay import CSV_COLUMNS, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 N_FRAMES = 6
@@ -121,7 +123,8 @@ def test_replay_cli_without_onnx_files_fails_clearly(sequence: Path, tmp_path: P
 _CHILD = block_prelude() + r"""
 import numpy as np
 from runtime.pipeline import Pipeline
-from runtime.replay import read_sequence, replay
+from datasets.replay import read_sequence
+from runtime.replay import replay
 rig, frames = read_sequence(sys.argv[1], 2)
 det3d = lambda p: (np.array([[5.0, 0, -0.1, 0.8, 0.6, 1.7, 0]]), np.array([0.9]))
 det2d = lambda ims: [(np.zeros((0, 4)), np.zeros(0)) for _ in ims]

@@ -38,26 +38,14 @@ def test_the_block_really_blocks() -> None:
     assert proc.returncode != 0 and "blocked in this test" in proc.stderr
 
 
-# The replay CLI (python -m runtime.replay) reads recordings with datasets' readers, imported inside its functions
-# only (that path imports no torch / open3d: tests/test_replay.py runs it with those imports blocked).
-_LAZY_DATASETS_OK = {"runtime/replay.py"}
-
-
-def _lazy_imports(tree: ast.AST) -> set[int]:
-    """ids of the import nodes inside function bodies."""
-    return {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
-            for n in ast.walk(f) if isinstance(n, (ast.Import, ast.ImportFrom))}
-
-
 def test_runtime_sources_never_import_training_packages() -> None:
-    """Static check too: no import of torch, open3d, datasets or models anywhere in runtime/ (except lazy
-    ``datasets`` imports in the replay CLI)."""
+    """Static check too: no import of torch, open3d, datasets or models anywhere in runtime/, not even inside a
+    function."""
     offenders = []
     for path in (ROOT / "runtime").rglob("*.py"):
         tree = ast.parse(path.read_text(), filename=str(path))
-        lazy = _lazy_imports(tree) if path.relative_to(ROOT).as_posix() in _LAZY_DATASETS_OK else set()
         for node in ast.walk(tree):
-            forbidden = {"torch", "open3d", "models"} | (set() if id(node) in lazy else {"datasets"})
+            forbidden = {"torch", "open3d", "models", "datasets"}
             if isinstance(node, ast.Import):
                 mods = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
