@@ -774,13 +774,14 @@ class FusionConfig:
 
     KEY: ClassVar[str] = "runtime.fusion"
 
-    #: Volume IoU at or above which a LiDAR and a camera box are the same person.
+    #: Rule (a): two camera boxes whose intersection is more than this fraction of either's volume are one
+    #: person lifted twice (the smaller is dropped).
     thresh_vol: float = 0.25
-    #: ... or BEV centre distance (m) within which they are.
+    #: Rules (b), (c): BEV centre distance (m) below which two boxes are the same person.
     r_dist: float = 0.40
     #: Half-open range ``[min, max)`` of horizontal distance (m) in which LiDAR detections are trusted.
     lidar_range: List[float] = field(default_factory=lambda: [3.0, 10.0])
-    #: LiDAR score at or above which a LiDAR box is kept without camera support.
+    #: Rule (c): LiDAR boxes need a score strictly above this.
     thresh_lidar: float = 0.5
     #: Switches of the four rules of ``runtime.fusion.fuse`` (thesis Algorithm 1): drop the smaller of two
     #: overlapping camera boxes (``thresh_vol``), drop the lower-scored of two camera boxes closer than
