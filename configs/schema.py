@@ -52,6 +52,7 @@ __all__ = [
 KITTI_LIDAR_HEIGHT = 1.73
 #: Allowed values of the string-typed choice fields (checked in ``__post_init__``).
 YOLO_VARIANTS = ("yolov4", "yolov4-tiny")
+_YOLO_ANCHOR_COUNT = {"yolov4": 9, "yolov4-tiny": 6}  # anchors of each variant's cfg (runtime.yolo_post)
 TRACKER_METRICS = ("iou_2d", "iou_3d", "giou_2d", "giou_3d", "dist_2d", "dist_3d")
 TRACKER_MATCHERS = ("hungarian", "greedy")
 TRACKER_MODES = ("2d", "3d")
@@ -602,6 +603,10 @@ class YoloPersonConfig(DetectorConfig):
     #: Square network input (pixels), a multiple of 32.
     input_size: int = 416
     class_names: List[str] = field(default_factory=lambda: ["person"])
+    #: Anchors ``w0, h0, w1, h1, ...`` in network-input pixels, flat as in a Darknet cfg, as many as the variant
+    #: has (yolov4: 9, yolov4-tiny: 6 pairs, in its cfg order); empty: the cfg's COCO anchors. Person-shaped ones:
+    #: ``python -m datasets.yolo_anchors``.
+    anchors: List[float] = field(default_factory=list)
     #: Objectness x class score below which a box is dropped (Darknet's default detection threshold).
     conf_threshold: float = 0.25
     #: IoU of the per-class NMS (Darknet's default).
@@ -639,6 +644,19 @@ class YoloPersonConfig(DetectorConfig):
         _check_range(f"{k}.nms_iou", self.nms_iou, 0.0, 1.0)
         _check_range(f"{k}.eval_conf_threshold", self.eval_conf_threshold, 0.0, 1.0)
         _check_range(f"{k}.freeze_backbone_steps", self.freeze_backbone_steps, 0)
+        if self.anchors:
+            _check_len(f"{k}.anchors", self.anchors, 2 * _YOLO_ANCHOR_COUNT[self.variant])
+            if not all(math.isfinite(v) and v > 0 for v in self.anchors):
+                _fail(f"{k}.anchors", list(self.anchors), "anchor sizes must be positive")
+
+    def params_overrides(self) -> Dict[str, Any]:
+        """Keyword overrides of ``runtime.yolo_post.YoloParams.for_variant`` this config sets (input size, NMS IoU,
+        anchors when given; the score threshold is the caller's: training and deployment use different ones)."""
+        out: Dict[str, Any] = {"num_classes": self.num_classes, "input_size": self.input_size, "nms_iou": self.nms_iou}
+        if self.anchors:
+            a = [float(v) for v in self.anchors]
+            out["anchors"] = tuple(zip(a[0::2], a[1::2]))
+        return out
 
 
 @dataclass

@@ -45,8 +45,7 @@ def yolo_params(det: YoloPersonConfig, conf_threshold: float) -> Any:
     """:class:`runtime.yolo_post.YoloParams` as ``training.yolo_task.YoloPersonTask`` builds them."""
     from runtime.yolo_post import YoloParams
 
-    return YoloParams.for_variant(det.variant, num_classes=det.num_classes, input_size=det.input_size,
-                                  conf_threshold=conf_threshold, nms_iou=det.nms_iou)
+    return YoloParams.for_variant(det.variant, conf_threshold=conf_threshold, **det.params_overrides())
 
 
 def yolo_meta(det: YoloPersonConfig, runtime: RuntimeConfig, info: ExportInfo, input_names: Sequence[str],

@@ -121,9 +121,8 @@ class YoloPersonTask(Task):
         self.conf = cfg
         self.det: YoloPersonConfig = cfg.detector
         self.name = self.det.name
-        self.params = YoloParams.for_variant(self.det.variant, num_classes=self.det.num_classes,
-                                             input_size=self.det.input_size, conf_threshold=self.det.conf_threshold,
-                                             nms_iou=self.det.nms_iou)
+        self.params = YoloParams.for_variant(self.det.variant, conf_threshold=self.det.conf_threshold,
+                                             **self.det.params_overrides())
         self.eval_params = YoloParams.from_dict({**self.params.to_dict(),
                                                  "conf_threshold": self.det.eval_conf_threshold})
         self.criterion = YoloLoss(self.params, self.det.loss)

@@ -11,8 +11,8 @@ defaults:
   - _self_
 
 trainer:
-  steps: 6000
-  eval_every: 3000
+  steps: 4000
+  eval_every: 2000
   ckpt_every: 500
   log_every: 50
   num_workers: 1
