@@ -157,14 +157,14 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
     cfg2 = configs.compose_config([*common, *YOLO_OVERRIDES])
     det2 = configs.to_dataclass(cfg2).detector
     yolo = build_yolo(det2.variant, det2.num_classes)
-    init_head_biases(yolo, YoloParams.for_variant(det2.variant, num_classes=1, input_size=det2.input_size))
+    params2 = YoloParams.for_variant(det2.variant, **det2.params_overrides())  # the config's person anchors
+    init_head_biases(yolo, params2)
     yolo.eval()
     hash2 = _save_checkpoint(cfg2, yolo, work / "train" / "yolo_person_tiny" / "unit" / "last.pt", step=5)
     images = [im for b in camera_batches(frames) for im in b]
     batch, _ = preprocess_batch(images, det2.input_size)
     with torch.no_grad():
-        _, scores = decode_heads([o.numpy() for o in yolo(torch.from_numpy(batch))],
-                                 YoloParams.for_variant(det2.variant, num_classes=1, input_size=det2.input_size))
+        _, scores = decode_heads([o.numpy() for o in yolo(torch.from_numpy(batch))], params2)
     thr2 = _threshold(scores, 12)
     # export.py
     cmd = [sys.executable, str(REPO / "export.py"), f"work_dir={work}", f"data_root={data}",
@@ -231,8 +231,10 @@ def test_metadata_round_trip(exported: Dict[str, Any]) -> None:
     assert m3.class_names == ("Pedestrian",) and m3.input_names == ("features", "mask", "means", "coords")
     assert m3.export.config_hash == exported["hash3"] and m3.export.opset == 18 and m3.export.step == 7
     m2 = YoloMeta.from_metadata(read_metadata(exported["out"] / "yolo_person.onnx"), "yolo_person.onnx")
+    anchors = tuple(zip(det2.anchors[0::2], det2.anchors[1::2]))  # detector.anchors travel in the metadata
+    assert anchors and anchors != YoloParams.yolov4_tiny().anchors
     assert m2.params == YoloParams.yolov4_tiny(num_classes=1, input_size=160, conf_threshold=m2.params.conf_threshold,
-                                               nms_iou=det2.nms_iou)
+                                               nms_iou=det2.nms_iou, anchors=anchors)
     assert m2.params.conf_threshold == pytest.approx(exported["thr2"], abs=1e-8)
     assert m2.output_names == ("head_s16", "head_s32") and m2.class_names == ("person",)
     assert m2.export.config_hash == exported["hash2"] and m2.export.detector_name == "yolo_person_tiny"
@@ -293,8 +295,7 @@ def test_runtime_detectors_match_torch_predict(exported: Dict[str, Any], child: 
         total += len(boxes)
     assert total > 0
     det2 = exported["det2"]
-    params2 = YoloParams.yolov4_tiny(num_classes=1, input_size=160, conf_threshold=exported["thr2"],
-                                     nms_iou=det2.nms_iou)
+    params2 = YoloParams.for_variant(det2.variant, conf_threshold=exported["thr2"], **det2.params_overrides())
     refs = yolo_predict(exported["yolo"], exported["images"], params2)
     assert report["n2d"] == len(refs) and sum(len(r) for r in refs) > 0
     for k, ref in enumerate(refs):

@@ -7,7 +7,7 @@ defaults:
   - /schema/trainer/base@_here_
   - _self_
 
-steps: 1500
+steps: 3000
 batch_size: 8
 lr: 0.002
 weight_decay: 0.05
