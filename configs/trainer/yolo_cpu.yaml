@@ -13,7 +13,7 @@ lr: 0.002
 weight_decay: 0.05
 one_cycle:
   pct_start: 0.15
-eval_every: 250
+eval_every: 500
 ckpt_every: 250
 log_every: 10
 num_workers: 1
