@@ -1,7 +1,8 @@
 # @package _global_
-# TANet-ped on a 2-core CPU (target: under an hour). Measured 2026-12-15: simulator val (+-10 m) AP3D@0.25 0.886,
-# AP3D@0.50 0.719 at step 6000 (0.716 / 0.407 at 3000); 1.1-1.5 steps/s with the CPU to itself, so ~70 min:
-# over the hour (the measured run shared the CPU and took 1 h 46 min).
+# TANet-ped on a 2-core CPU (target: under an hour, val +-10 m AP3D@0.25 >= 0.85 and @0.50 >= 0.60). Measured
+# 2026-12-15 on the simulator val split: 6000 steps -> AP3D@0.25 0.886, @0.50 0.719 (0.716 / 0.407 at 3000), but
+# ~70 min with the CPU to itself (the measured run shared it: 1 h 46 min); 4000 steps (trainer.steps=4000) ->
+# 0.799 / 0.619 in 45.7 min alone (1.5-1.7 steps/s). Neither meets both targets: not yet an under-an-hour preset.
 #   python train.py detector=tanet_ped trainer=tanet_cpu
 # A trainer option that also narrows the network (TANet-ped only: with another detector `detector.arch` is an
 # unknown key and composition fails). Command-line overrides still win, e.g. detector.arch.num_filters=[...].
@@ -11,8 +12,8 @@ defaults:
   - _self_
 
 trainer:
-  steps: 4000
-  eval_every: 2000
+  steps: 6000
+  eval_every: 3000
   ckpt_every: 500
   log_every: 50
   num_workers: 1
