@@ -33,7 +33,9 @@ TANET_OVERRIDES = ["detector=tanet_ped", "detector.arch.ta_boost_channels=8", "d
                    "detector.arch.upsample_filters=16", "detector.arch.psa_reduce_channels=4",
                    "detector.max_points_per_pillar=32", "detector.max_pillars=3000",
                    "detector.point_cloud_range=[-6.4,-6.4,-0.6,6.4,6.4,2.4]"]
-YOLO_OVERRIDES = ["detector=yolo_person_tiny", "detector.input_size=160"]
+# Non-default anchors, to show that detector.anchors travel into the ONNX metadata.
+YOLO_OVERRIDES = ["detector=yolo_person_tiny", "detector.input_size=160",
+                  "detector.anchors=[8,38,8,38,17,73,30,119,52,201,95,295]"]
 N_FRAMES = 2  # export.parity_samples
 
 # Blocks torch / open3d in the child (as tests/test_runtime_isolation.py), then runs the robot's detectors.
@@ -157,7 +159,7 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
     cfg2 = configs.compose_config([*common, *YOLO_OVERRIDES])
     det2 = configs.to_dataclass(cfg2).detector
     yolo = build_yolo(det2.variant, det2.num_classes)
-    params2 = YoloParams.for_variant(det2.variant, **det2.params_overrides())  # the config's person anchors
+    params2 = YoloParams.for_variant(det2.variant, **det2.params_overrides())  # the config's anchors
     init_head_biases(yolo, params2)
     yolo.eval()
     hash2 = _save_checkpoint(cfg2, yolo, work / "train" / "yolo_person_tiny" / "unit" / "last.pt", step=5)

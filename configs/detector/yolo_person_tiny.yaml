@@ -5,8 +5,8 @@ defaults:
 
 name: yolo_person_tiny
 variant: yolov4-tiny
-# Person-shaped anchors (w, h pairs, 416 px input): k-means of the simulator train split's person boxes,
+# Anchors: the cfg's COCO ones (detector.anchors empty). Person-shaped k-means anchors of the simulator train split,
 #   python -m datasets.yolo_anchors --json data_cache/sim/<hash>/train/coco.json --variant yolov4-tiny
-# mean best IoU with those boxes 0.686 (the cfg's COCO anchors: 0.400). Slot 0 is used by no head (as in the cfg).
-# Recompute them for other cameras; `detector.anchors=[]` restores the cfg's anchors (e.g. with init_weights).
-anchors: [7.8, 37.7, 7.8, 37.7, 16.9, 73.4, 29.9, 118.9, 52, 200.8, 94.9, 295.1]
+#   -> detector.anchors=[7.8,37.7,7.8,37.7,16.9,73.4,29.9,118.9,52,200.8,94.9,295.1]
+# fit the boxes far better (mean best IoU 0.686 vs 0.400) but did not train better with trainer=yolo_cpu
+# (measured 2026-12-15, val AP50 0.671 / AP 0.336 vs 0.678 / 0.373 with the cfg's anchors), so they are not the default.

@@ -1,7 +1,8 @@
-# YOLOv4-tiny person detector on a 2-core CPU in under an hour:
+# YOLOv4-tiny person detector on a 2-core CPU (target: under an hour, simulator val AP50 >= 0.70):
 #   python train.py detector=yolo_person_tiny trainer=yolo_cpu
-# Measured 2026-12-15 (2 cores, alone): 22 min 46 s, 1.3 steps/s; simulator val AP50 0.610, AP 0.281 at step
-# 1500 (0.525 at 1000), still rising: the 0.70 AP50 target needs more steps (e.g. trainer.steps=3000, untested).
+# Measured 2026-12-15, alone: 3000 steps (eval every 250) 46 min 26 s, 1.2-1.3 steps/s, val AP50 0.678, AP 0.373
+# (0.610 / 0.281 with 1500 steps in 22 min 46 s): under the hour, short of the AP50 target. Person-shaped anchors
+# (datasets.yolo_anchors) gave 0.671 / 0.336 with this preset (47 min 56 s, partly shared with a test run).
 # Fields: TrainerConfig in configs/schema.py (docs/config.md).
 defaults:
   - /schema/trainer/base@_here_
