@@ -52,7 +52,6 @@ __all__ = [
 KITTI_LIDAR_HEIGHT = 1.73
 #: Allowed values of the string-typed choice fields (checked in ``__post_init__``).
 YOLO_VARIANTS = ("yolov4", "yolov4-tiny")
-_YOLO_ANCHOR_COUNT = {"yolov4": 9, "yolov4-tiny": 6}  # anchors of each variant's cfg (runtime.yolo_post)
 TRACKER_METRICS = ("iou_2d", "iou_3d", "giou_2d", "giou_3d", "dist_2d", "dist_3d")
 TRACKER_MATCHERS = ("hungarian", "greedy")
 TRACKER_MODES = ("2d", "3d")
@@ -645,7 +644,9 @@ class YoloPersonConfig(DetectorConfig):
         _check_range(f"{k}.eval_conf_threshold", self.eval_conf_threshold, 0.0, 1.0)
         _check_range(f"{k}.freeze_backbone_steps", self.freeze_backbone_steps, 0)
         if self.anchors:
-            _check_len(f"{k}.anchors", self.anchors, 2 * _YOLO_ANCHOR_COUNT[self.variant])
+            from runtime.yolo_post import YoloParams  # the variants' anchor lists live in the runtime
+
+            _check_len(f"{k}.anchors", self.anchors, 2 * len(YoloParams.for_variant(self.variant).anchors))
             if not all(math.isfinite(v) and v > 0 for v in self.anchors):
                 _fail(f"{k}.anchors", list(self.anchors), "anchor sizes must be positive")
 

@@ -93,7 +93,7 @@ def anchors_for_variant(wh: np.ndarray, variant: str, seed: int = 0) -> np.ndarr
     """The variant's full anchor list ``(K, 2)``: clusters in the slots its heads use (by area, in slot order,
     since the heads' masks ascend with stride), unused slots a copy of the nearest used one."""
     params = YoloParams.for_variant(variant)
-    used = sorted({i for mask in params.masks for i in mask})
+    used = list(params.used_anchors)
     clusters = kmeans_anchors(wh, len(used), seed=seed)
     out = np.zeros((len(params.anchors), 2))
     out[used] = clusters
@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wh = box_sizes(args.json, args.input_size)
     anchors = anchors_for_variant(wh, args.variant, args.seed)
     params = YoloParams.for_variant(args.variant)
-    used = sorted({i for mask in params.masks for i in mask})  # the fit of the slots some head uses
+    used = list(params.used_anchors)  # the fit of the slots some head uses
     darknet = np.array(params.anchors)[used]
     flat = ",".join(f"{v:g}" for v in anchors.ravel())
     print(json.dumps({"boxes": int(len(wh)), "anchors": anchors.tolist(),  # noqa: T201 -- the CLI's output

@@ -196,6 +196,11 @@ class YoloParams:
         """Anchors per head."""
         return tuple(len(m) for m in self.masks)
 
+    @property
+    def used_anchors(self) -> Tuple[int, ...]:
+        """Sorted indices of the anchors some head uses (yolov4-tiny's anchor 0 is used by none)."""
+        return tuple(sorted({i for m in self.masks for i in m}))
+
 
 # ------------------------------------------------------------------------------------------------ letterbox
 

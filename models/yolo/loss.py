@@ -151,8 +151,7 @@ class YoloLoss:
         self.params, self.cfg = params, cfg
         self.anchors = torch.tensor(params.anchors, dtype=torch.float32)  # (K, 2)
         used = torch.zeros(len(params.anchors), dtype=torch.bool)
-        for m in params.masks:
-            used[list(m)] = True
+        used[list(params.used_anchors)] = True
         self.used = used
 
     def assign(self, gt_wh: torch.Tensor) -> torch.Tensor:
