@@ -735,6 +735,10 @@ class TrainerConfig:
     log_every: int = 50
     #: DataLoader worker processes; 0 loads in the main process.
     num_workers: int = 4
+    #: torch intra-op threads of the training process (``torch.set_num_threads``); 0 keeps torch's default
+    #: (one per core). On a small CPU shared with DataLoader workers, 1 avoids OpenMP threads spinning against
+    #: the workers. Set here rather than by ``OMP_NUM_THREADS``, which only counts if set before torch loads.
+    num_threads: int = 0
     #: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``. Under torchrun every
     #: process uses ``cuda:LOCAL_RANK`` (or the CPU with the gloo backend).
     device: str = "auto"
@@ -761,6 +765,7 @@ class TrainerConfig:
         _check_range(f"{k}.weight_decay", self.weight_decay, 0.0)
         _check_range(f"{k}.grad_clip_norm", self.grad_clip_norm, 0.0)
         _check_range(f"{k}.num_workers", self.num_workers, 0)
+        _check_range(f"{k}.num_threads", self.num_threads, 0)
         if not _DEVICE_RE.match(self.device):
             _fail(f"{k}.device", self.device, "expected auto, cpu, cuda or cuda:N")
 

@@ -149,6 +149,7 @@ def test_smoke_selects_the_tiny_simulated_dataset_unless_one_is_given():
 def test_tanet_cpu_preset_narrows_tanet_only():
     conf = configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "trainer=tanet_cpu"]))
     assert conf.trainer.device == "cpu" and conf.detector.arch.num_filters is not None
+    assert conf.trainer.num_threads == 1  # one intra-op thread beside the DataLoader worker on two cores
     over = configs.to_dataclass(configs.compose_config(["trainer=tanet_cpu", "detector.arch.num_filters=[8,8,8]"]))
     assert over.detector.arch.num_filters == [8, 8, 8]  # the command line wins over the preset
     _fails_naming(["detector=yolo_person", "trainer=tanet_cpu"], "detector.arch")

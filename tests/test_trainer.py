@@ -287,3 +287,22 @@ def test_a_run_folder_is_used_by_one_process_at_a_time(tmp_path: Path) -> None:
     finally:
         holder.communicate("", timeout=30)
     Trainer(ToyTask(ToyConfig()), tcfg(steps=10), tmp_path, seed=0).fit()  # free once that process is gone
+
+
+@pytest.mark.parametrize("num_threads", [0, 1])
+def test_num_threads_sets_torch_intra_op_threads(tmp_path: Path, num_threads: int) -> None:
+    """``trainer.num_threads`` > 0 sets torch's intra-op threads when the run is set up; 0 leaves them alone."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        t = Trainer(ToyTask(ToyConfig()), tcfg(num_threads=num_threads), tmp_path, seed=0)
+        t.setup()
+        t.close()
+        assert torch.get_num_threads() == (num_threads or 2)
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_num_threads_must_not_be_negative() -> None:
+    with pytest.raises(ValueError, match="trainer.num_threads"):
+        tcfg(num_threads=-1)

@@ -286,6 +286,9 @@ class Trainer:
             log.warning("trainer.cpu_bf16=true: this CPU has no native bfloat16 (AMX / AVX512-BF16); bfloat16 "
                         "autocast is likely slower than float32 here")
 
+        if cfg.num_threads > 0:
+            torch.set_num_threads(cfg.num_threads)
+        log.info("torch intra-op threads: %d (trainer.num_threads=%d)", torch.get_num_threads(), cfg.num_threads)
         seed_everything(self.seed + self.dist.rank)
         self.model: nn.Module = self.task.build_model().to(self.device)
         oc = cfg.one_cycle

@@ -17,14 +17,9 @@ trainer:
   ckpt_every: 500
   log_every: 50
   num_workers: 1
+  # One intra-op thread beside the one DataLoader worker (two OpenMP threads spin against the worker on two cores).
+  num_threads: 1
   device: cpu
-
-# One intra-op thread: on two cores shared with the DataLoader worker (and other users), two OpenMP threads
-# made a training step 5-10x slower (measured). Set before torch is imported (train.py imports it in main()).
-hydra:
-  job:
-    env_set:
-      OMP_NUM_THREADS: "1"
 
 detector:
   arch:
