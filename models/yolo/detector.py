@@ -17,6 +17,7 @@ from typing import Any, List, Tuple
 import torch
 from torch import nn
 
+from configs.schema import YOLO_VARIANTS  # the one list of variant names (the config validates against it)
 from runtime.yolo_post import YoloParams
 
 from .backbone import CSPDarknet53, TinyBackbone
@@ -27,9 +28,6 @@ from .neck import PANet, TinyFPN
 __all__ = ["YOLO_VARIANTS", "YoloDetector", "YOLOv4", "YOLOv4Tiny", "build_yolo"]
 
 log = logging.getLogger(__name__)
-
-YOLO_VARIANTS = ("yolov4", "yolov4-tiny")
-
 
 class YoloDetector(nn.Module):
     """Composes a backbone, a neck and one :class:`YoloHead` per output stride.
