@@ -76,6 +76,15 @@ def run_folder(work_dir: Union[str, os.PathLike], detector: str, run_name: str, 
 # ------------------------------------------------------------------------------------------------- data
 
 
+def _limit_worker_threads(worker_id: int) -> None:
+    """DataLoader ``worker_init_fn``: one BLAS / OpenMP thread per worker process. torch already gives a worker
+    one intra-op thread, but numpy's OpenBLAS keeps its own pool, whose threads busy-wait between calls and took
+    as much CPU as the worker itself (measured on the 2-core machine: a worker at ~120 % of a core)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
 class _SeededSamples(Dataset):
     """``dataset[index]`` for keys ``(epoch, index)``, produced under RNGs seeded from ``(seed, epoch, index)``.
 
@@ -287,7 +296,10 @@ class Trainer:
                         "autocast is likely slower than float32 here")
 
         if cfg.num_threads > 0:
+            from threadpoolctl import threadpool_limits
+
             torch.set_num_threads(cfg.num_threads)
+            threadpool_limits(limits=cfg.num_threads)  # numpy's BLAS pool too (OpenBLAS threads busy-wait)
         log.info("torch intra-op threads: %d (trainer.num_threads=%d)", torch.get_num_threads(), cfg.num_threads)
         seed_everything(self.seed + self.dist.rank)
         self.model: nn.Module = self.task.build_model().to(self.device)
@@ -365,11 +377,13 @@ class Trainer:
         self.train_loader = DataLoader(
             _SeededSamples(train_ds, self.seed), batch_sampler=self.batch_sampler, collate_fn=self.task.collate,
             num_workers=cfg.num_workers, pin_memory=pin, persistent_workers=cfg.num_workers > 0,
+            worker_init_fn=_limit_worker_threads,
             generator=torch.Generator().manual_seed(self.seed))  # keeps the loader off the global RNG
         self.val_loader: Optional[_RecordingLoader] = None
         if self.dist.is_main:
             val = DataLoader(self.task.val_dataset(), batch_size=cfg.batch_size, shuffle=False,
                              collate_fn=self.task.collate, num_workers=cfg.num_workers, pin_memory=pin,
+                             worker_init_fn=_limit_worker_threads,
                              generator=torch.Generator().manual_seed(self.seed))
             self.val_loader = _RecordingLoader(val, self.task, self.device)
 
