@@ -306,3 +306,16 @@ def test_num_threads_sets_torch_intra_op_threads(tmp_path: Path, num_threads: in
 def test_num_threads_must_not_be_negative() -> None:
     with pytest.raises(ValueError, match="trainer.num_threads"):
         tcfg(num_threads=-1)
+
+
+def test_worker_init_limits_blas_threads() -> None:
+    """The DataLoader workers' init function leaves numpy's BLAS pool one thread (its threads busy-wait)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from training.trainer import _limit_worker_threads
+
+    with threadpool_limits(limits=None):  # restores the original limits on exit
+        _limit_worker_threads(0)
+        blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
+        assert blas, "numpy links a BLAS library that threadpoolctl should see"
+        assert all(p["num_threads"] == 1 for p in blas)
