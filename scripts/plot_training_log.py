@@ -26,7 +26,7 @@ def main(log: str, out: str) -> None:
             losses.append(float(m.group(2)))
         elif (e := EVAL.search(line)):
             for k in KEYS:
-                v = re.search(re.escape(k) + r"=([0-9.]+)", line)
+                v = re.search(r"\b" + re.escape(k) + r"=([0-9.]+)", line, re.IGNORECASE)
                 if v:
                     evals[k].append((int(e.group(1)), float(v.group(1))))
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=100)
