@@ -77,15 +77,12 @@ def run_folder(work_dir: Union[str, os.PathLike], detector: str, run_name: str, 
 
 
 def _limit_worker_threads(worker_id: int) -> None:
-    """DataLoader ``worker_init_fn``: one BLAS / OpenMP / OpenCV thread per worker process. torch already gives a
-    worker one intra-op thread, but numpy's OpenBLAS keeps its own pool, whose threads busy-wait between calls and
-    took as much CPU as the worker itself (measured on the 2-core machine: a worker at ~120 % of a core), and
-    OpenCV's pool (image augmentation) would fight the training threads the same way."""
-    import cv2
+    """DataLoader ``worker_init_fn``: one BLAS / OpenMP thread per worker process. torch already gives a worker
+    one intra-op thread, but numpy's OpenBLAS keeps its own pool, whose threads busy-wait between calls and took
+    as much CPU as the worker itself (measured on the 2-core machine: a worker at ~120 % of a core)."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
-    cv2.setNumThreads(1)
 
 
 class _SeededSamples(Dataset):
