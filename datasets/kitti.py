@@ -22,9 +22,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Iterator, Mapping, Sequence
 
-import cv2
 import numpy as np
 
+from datasets.image_io import read_image_rgb
 from datasets.sample import Boxes2D, Boxes3D, CameraFrame, Sample
 from runtime.boxes import boxes_from_kitti_camera, count_points_in_boxes
 from runtime.calib import KittiCalib
@@ -319,14 +319,6 @@ def read_velodyne(path: str | Path) -> tuple[np.ndarray, PointDropCounts]:
         raise KittiFormatError(f"{path}: size {size} bytes is not a multiple of 16 (4 float32 per point: x y z r)")
     raw = np.fromfile(path, dtype="<f4").reshape(-1, 4)
     return clean_points(raw, source=str(path))
-
-
-def read_image_rgb(path: str | Path) -> np.ndarray:
-    """An image file -> ``(H, W, 3)`` uint8 RGB; raises ``FileNotFoundError`` naming the file when unreadable."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"{path}: missing or not a readable image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 # --------------------------------------------------------------------------------------------------- datasets
