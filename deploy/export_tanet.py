@@ -14,6 +14,8 @@ import torch
 from configs.schema import TANetPedConfig
 from runtime.detector3d import INPUT_NAMES, OUTPUT_NAMES
 
+from training.checkpoint import inference_weights
+
 from .checkpoints import CheckpointError, detector_config
 
 __all__ = ["TorchTANet", "load_tanet", "example_inputs", "export_tanet_onnx"]
@@ -33,7 +35,8 @@ class TorchTANet:
 
 
 def load_tanet(ckpt: Dict[str, Any], path: str | Path) -> TorchTANet:
-    """The model of checkpoint ``ckpt`` (read from ``path``), weights loaded strictly."""
+    """The model of checkpoint ``ckpt`` (read from ``path``), weights loaded strictly: the EMA weights when the run
+    kept them (:func:`training.checkpoint.inference_weights`)."""
     from models.tanet import build_anchors, build_grid, build_tanet_from_config
     from training.tanet_task import build_arch
 
@@ -43,9 +46,10 @@ def load_tanet(ckpt: Dict[str, Any], path: str | Path) -> TorchTANet:
     arch = build_arch(det)
     model = build_tanet_from_config(det, arch)
     try:
-        model.load_state_dict(ckpt["model"])
+        model.load_state_dict(inference_weights(ckpt))
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit the config's TANet-ped: {e}") from e
+    log.info("%s: %s weights of step %s", path, "EMA" if ckpt.get("ema") else "trained", ckpt.get("step"))
     return TorchTANet(model=model.eval(), det=det, arch=arch, grid=build_grid(det), anchors=build_anchors(det, arch))
 
 

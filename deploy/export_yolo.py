@@ -21,6 +21,8 @@ from torch import nn
 from configs.schema import YoloPersonConfig
 from runtime.detector2d import INPUT_NAME
 
+from training.checkpoint import inference_weights
+
 from .checkpoints import CheckpointError, detector_config
 
 __all__ = ["TorchYolo", "OnnxMish", "load_yolo", "output_names", "onnx_friendly", "export_yolo_onnx"]
@@ -37,7 +39,8 @@ class TorchYolo:
 
 
 def load_yolo(ckpt: Dict[str, Any], path: str | Path) -> TorchYolo:
-    """The model of checkpoint ``ckpt`` (read from ``path``), weights loaded strictly."""
+    """The model of checkpoint ``ckpt`` (read from ``path``), weights loaded strictly: the EMA weights when the run
+    kept them (:func:`training.checkpoint.inference_weights`)."""
     from models.yolo import build_yolo
 
     det = detector_config(ckpt, path)
@@ -45,9 +48,10 @@ def load_yolo(ckpt: Dict[str, Any], path: str | Path) -> TorchYolo:
         raise CheckpointError(f"{path}: not a YOLO person checkpoint (detector.name={det.name!r})")
     model = build_yolo(det.variant, num_classes=det.num_classes)
     try:
-        model.load_state_dict(ckpt["model"])
+        model.load_state_dict(inference_weights(ckpt))
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit the config's {det.variant}: {e}") from e
+    log.info("%s: %s weights of step %s", path, "EMA" if ckpt.get("ema") else "trained", ckpt.get("step"))
     return TorchYolo(model=model.eval(), det=det)
 
 

@@ -379,18 +379,22 @@ def test_train_py_smoke_run_writes_a_checkpoint(tmp_path: Path) -> None:
     env.pop("WORLD_SIZE", None)
     res = subprocess.run([sys.executable, str(REPO / "train.py"), "detector=yolo_person_tiny", "trainer=smoke",
                           f"detector.train_json={train}", f"detector.val_json={val}", "detector.input_size=128",
-                          "trainer.device=cpu", f"work_dir={work}"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                          "trainer.device=cpu", "trainer.ema_decay=0.9", f"work_dir={work}"], cwd=tmp_path, env=env,
+                         stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True, timeout=240)
     assert res.returncode == 0, res.stdout[-4000:]
     runs = list((work / "train" / "yolo_person_tiny").iterdir())
     assert len(runs) == 1 and (runs[0] / "last.pt").is_file() and (runs[0] / "best.pt").is_file()
     metrics = json.loads((runs[0] / "metrics.json").read_text())
     assert metrics["step"] == 20 and "AP50" in metrics["metrics"] and "primary" in metrics["metrics"]
-    from training.checkpoint import load_checkpoint
+    from training.checkpoint import inference_weights, load_checkpoint
 
     ckpt = load_checkpoint(runs[0] / "last.pt")
+    assert ckpt["ema"]["updates"] == 20
+    assert ", EMA weights)" in res.stdout
     fresh = build_yolo("yolov4-tiny", 1)
-    fresh.load_state_dict(ckpt["model"])  # a plain YoloDetector state dict (what export.py loads)
+    fresh.load_state_dict(ckpt["model"])  # plain YoloDetector state dicts: the trained weights ...
+    fresh.load_state_dict(inference_weights(ckpt))  # ... and the EMA ones export.py loads
 
 
 # ----------------------------------------------------------------------- shared trainer: trainer.cpu_bf16

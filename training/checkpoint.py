@@ -24,20 +24,20 @@ from torch import nn
 
 __all__ = ["FORMAT_VERSION", "CHECKPOINT_KEYS", "RUN_HASH_EXCLUDE", "atomic_save", "atomic_write_text",
            "load_checkpoint", "remove_stale_temporaries", "config_hash", "capture_rng", "restore_rng",
-           "seed_everything", "parameters_hash"]
+           "seed_everything", "parameters_hash", "inference_weights"]
 
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 #: What :class:`training.trainer.Trainer` stores in ``last.pt`` / ``best.pt``.
-CHECKPOINT_KEYS = ("format_version", "step", "model", "optimizer", "scheduler", "scaler", "rng", "best_metric",
+CHECKPOINT_KEYS = ("format_version", "step", "model", "ema", "optimizer", "scheduler", "scaler", "rng", "best_metric",
                    "best_step", "metrics", "config", "config_hash", "world_size", "replica_hashes")
 #: Keys (dotted) left out of the run hash: where things are and how the run is watched, not what is trained.
 #: Changing them keeps the run folder, so a run can be resumed from another machine or data location. The
 #: deploy-time sections (``runtime``, ``export``, ``eval``) do not change what is trained either.
 RUN_HASH_EXCLUDE = ("work_dir", "data_root", "split", "dataset.root", "dataset.kitti.root", "trainer.run_name",
                     "trainer.resume", "trainer.tensorboard", "trainer.log_every", "trainer.num_workers",
-                    "trainer.device", "runtime", "export", "eval")
+                    "trainer.device", "detector.cache_images_gb", "runtime", "export", "eval")
 
 PathLike = Union[str, os.PathLike]
 
@@ -112,6 +112,13 @@ def load_checkpoint(path: PathLike, map_location: Union[str, torch.device, None]
     if ckpt.get("format_version", 0) > FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format {ckpt['format_version']} is newer than this code ({FORMAT_VERSION})")
     return ckpt
+
+
+def inference_weights(ckpt: Mapping[str, Any]) -> Dict[str, Any]:
+    """The ``state_dict`` to evaluate or export from a trainer checkpoint: the EMA weights when the run kept
+    them (``trainer.ema_decay > 0``), else the trained weights ``model``."""
+    ema = ckpt.get("ema")
+    return dict(ema["model"]) if ema else dict(ckpt["model"])
 
 
 def _drop(config: Mapping[str, Any], dotted: str) -> None:

@@ -13,6 +13,10 @@ Behaviour, for a :class:`training.task.Task` and a :class:`configs.schema.Traine
   new shuffle fixed by ``seed`` and the epoch). A resumed run starts inside the pass where the checkpoint
   was taken, skipping the batches already seen without loading them. Every sample is produced under RNGs
   seeded from ``(seed, epoch, index)`` (see :mod:`training.task`).
+* **EMA** (``ema_decay > 0``): an exponential moving average of the weights (:class:`training.ema.ModelEMA`),
+  updated after every optimiser step, is what evaluation, TensorBoard images and ``best.pt`` selection see;
+  checkpoints hold it under ``ema`` beside the raw ``model`` (training resumes from the raw weights, the
+  average from its own state) and :func:`training.checkpoint.inference_weights` picks it for export.
 * **Cadence**: a tqdm bar (rank 0); every ``log_every`` steps the averages of the loss and of the task's
   logs (over the window and over ranks), the learning rate, beta1, the gradient norm and the speed go to
   TensorBoard (``<out_dir>/tb``) and the log; every ``eval_every`` steps and at the end, rank 0 evaluates
@@ -51,8 +55,9 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler, g
 from configs.schema import TrainerConfig
 from training import distributed as D
 from training.checkpoint import (FORMAT_VERSION, atomic_save, atomic_write_text, capture_rng, config_hash,
-                                 load_checkpoint, parameters_hash, remove_stale_temporaries, restore_rng,
+                                 inference_weights, load_checkpoint, parameters_hash, remove_stale_temporaries, restore_rng,
                                  seed_everything)
+from training.ema import ModelEMA
 from training.task import DeviceLoader, Task
 
 __all__ = ["Trainer", "run_folder"]
@@ -303,6 +308,7 @@ class Trainer:
         log.info("torch intra-op threads: %d (trainer.num_threads=%d)", torch.get_num_threads(), cfg.num_threads)
         seed_everything(self.seed + self.dist.rank)
         self.model: nn.Module = self.task.build_model().to(self.device)
+        self.ema = ModelEMA(self.model, cfg.ema_decay, cfg.ema_ramp_steps) if cfg.ema_decay > 0 else None
         oc = cfg.one_cycle
         self.optimizer = torch.optim.AdamW(self.task.parameter_groups(self.model), lr=cfg.lr,
                                            weight_decay=cfg.weight_decay, betas=(oc.max_momentum, 0.999))
@@ -351,6 +357,12 @@ class Trainer:
 
     def _restore(self, ckpt: Dict[str, Any]) -> None:
         self.model.load_state_dict(ckpt["model"])
+        if self.ema is not None:
+            if ckpt.get("ema"):
+                self.ema.load_state_dict(ckpt["ema"])
+            else:  # cannot happen with an unchanged config (ema_decay is part of the run hash)
+                raise RuntimeError(f"{self.last_path}: trainer.ema_decay={self.cfg.ema_decay} but the checkpoint "
+                                   f"holds no EMA weights")
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.scheduler.load_state_dict(ckpt["scheduler"])
         if self.amp and ckpt.get("scaler"):
@@ -450,6 +462,8 @@ class Trainer:
                 self.scaler.step(self.optimizer)
                 self.scaler.update()
                 self.scheduler.step()
+                if self.ema is not None:
+                    self.ema.update(self.model)
                 self.step += 1
                 bar.update(1)
 
@@ -486,17 +500,23 @@ class Trainer:
         log.info("step %d/%d %s", self.step, self.cfg.steps,
                  " ".join(f"{k}={v:.4g}" for k, v in means.items()))
 
+    @property
+    def eval_model(self) -> nn.Module:
+        """The model evaluation and export see: the EMA copy when ``ema_decay > 0``, else the trained model."""
+        return self.ema.module if self.ema is not None else self.model
+
     def _evaluate(self) -> bool:
         """Evaluate on rank 0, share the metrics with every rank; True when ``primary`` is a new best."""
         metrics: Optional[Dict[str, float]] = None
         if self.dist.is_main:
             assert self.val_loader is not None
             t0 = time.perf_counter()
-            self.model.eval()
+            model = self.eval_model
+            model.eval()
             try:
                 with _rng_preserved(self.device), torch.no_grad():
-                    raw = self.task.evaluate(self.model, self.val_loader)
-                    images = (self.task.images_for_tensorboard(self.model, self.val_loader.first)
+                    raw = self.task.evaluate(model, self.val_loader)
+                    images = (self.task.images_for_tensorboard(model, self.val_loader.first)
                               if self.writer is not None and self.val_loader.first is not None else {})
             finally:
                 self.model.train()
@@ -505,7 +525,8 @@ class Trainer:
                 raise KeyError(f"{type(self.task).__name__}.evaluate() returned no 'primary' metric "
                                f"(got {sorted(raw)})")
             metrics = {k: float(v) for k, v in raw.items()}
-            log.info("eval at step %d (%.1f s): %s", self.step, time.perf_counter() - t0,
+            log.info("eval at step %d (%.1f s%s): %s", self.step, time.perf_counter() - t0,
+                     ", EMA weights" if self.ema is not None else "",
                      " ".join(f"{k}={v:.4g}" for k, v in metrics.items()))
             if self.writer is not None:
                 for k, v in metrics.items():
@@ -545,6 +566,7 @@ class Trainer:
             "format_version": FORMAT_VERSION,
             "step": self.step,
             "model": self.model.state_dict(),
+            "ema": self.ema.state_dict() if self.ema is not None else None,
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "scaler": self.scaler.state_dict(),
