@@ -624,6 +624,9 @@ class YoloPersonConfig(DetectorConfig):
     #: Folder the jsons' ``file_name`` s are relative to; empty: the json's folder.
     train_images: str = ""
     val_images: str = ""
+    #: Keep up to this many GiB of decoded training images in memory, per DataLoader process (YOLOv5's
+    #: ``--cache ram``); 0: decode every image each time it is drawn. Not part of the run hash (same results).
+    cache_images_gb: float = 0.0
     augment: YoloAugmentConfig = field(default_factory=YoloAugmentConfig)
     loss: YoloLossConfig = field(default_factory=YoloLossConfig)
 
@@ -643,6 +646,7 @@ class YoloPersonConfig(DetectorConfig):
         _check_range(f"{k}.nms_iou", self.nms_iou, 0.0, 1.0)
         _check_range(f"{k}.eval_conf_threshold", self.eval_conf_threshold, 0.0, 1.0)
         _check_range(f"{k}.freeze_backbone_steps", self.freeze_backbone_steps, 0)
+        _check_range(f"{k}.cache_images_gb", self.cache_images_gb, 0.0)
         if self.anchors:
             from runtime.yolo_post import YoloParams  # the variants' anchor lists live in the runtime
 
@@ -754,6 +758,13 @@ class TrainerConfig:
     #: bfloat16 autocast of the training forward on the CPU (no gradient scaling); 2-3x faster on CPUs with
     #: AMX / AVX512-BF16 (a warning on others, where it is slower); ignored on CUDA. Evaluation stays float32.
     cpu_bf16: bool = False
+    #: Exponential moving average of the weights (:mod:`training.ema`), which is then what evaluation,
+    #: ``best.pt`` selection and export use: its asymptotic decay in [0, 1) (the average spans about
+    #: ``1 / (1 - ema_decay)`` steps); 0 turns it off (the raw weights are evaluated and exported).
+    ema_decay: float = 0.0
+    #: Steps over which the EMA's decay ramps up, ``ema_decay * (1 - exp(-step / ema_ramp_steps))`` (YOLOv5's
+    #: ``tau``), so the random initial weights are forgotten quickly.
+    ema_ramp_steps: int = 2000
 
     def __post_init__(self) -> None:
         k = self.KEY
@@ -766,6 +777,8 @@ class TrainerConfig:
         _check_range(f"{k}.grad_clip_norm", self.grad_clip_norm, 0.0)
         _check_range(f"{k}.num_workers", self.num_workers, 0)
         _check_range(f"{k}.num_threads", self.num_threads, 0)
+        _check_range(f"{k}.ema_decay", self.ema_decay, 0.0, 1.0, hi_open=True)
+        _check_range(f"{k}.ema_ramp_steps", self.ema_ramp_steps, 1)
         if not _DEVICE_RE.match(self.device):
             _fail(f"{k}.device", self.device, "expected auto, cpu, cuda or cuda:N")
 

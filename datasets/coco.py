@@ -41,6 +41,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import cv2
 import numpy as np
 
+from datasets.image_io import read_image_rgb
 from datasets.sample import Boxes2D
 
 __all__ = [
@@ -266,20 +267,15 @@ def load_coco_person(json_path: PathLike, images_root: Optional[PathLike] = None
     return records, counts, dict(cats[0])
 
 
-def read_image_rgb(path: PathLike) -> np.ndarray:
-    """An image file -> ``(H, W, 3)`` uint8 RGB (gray and RGBA files are converted); a missing or unreadable
-    file is a :class:`FileNotFoundError` naming it."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"{path}: missing or not a readable image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-
 class CocoPersonDataset:
     """Map-style dataset over a COCO json: ``ds[i]`` -> ``{"image", "boxes", "ignore", "image_id"}``.
 
     ``image`` is ``(H, W, 3)`` uint8 RGB, ``boxes`` ``(N, 4)`` and ``ignore`` ``(M, 4)`` float32 ``x1, y1, x2, y2``
     original-image pixels (copies: a caller may modify them). Torch-free; :mod:`training.yolo_task` wraps it.
+
+    ``cache_bytes > 0`` keeps decoded images in memory (read-only arrays) until they take that many bytes,
+    then reads the rest from disk each time (no eviction); the cache belongs to the process, so each
+    DataLoader worker fills its own. Decoding a 640 x 480 PNG costs ~8 ms, four of them per mosaic sample.
 
     Attributes:
         json_path, images_root: where the data is.
@@ -289,8 +285,13 @@ class CocoPersonDataset:
     """
 
     def __init__(self, json_path: PathLike, images_root: Optional[PathLike] = None, *, category: str = PERSON,
-                 check_files: bool = True) -> None:
+                 check_files: bool = True, cache_bytes: int = 0) -> None:
+        if cache_bytes < 0:
+            raise ValueError(f"cache_bytes must be >= 0, got {cache_bytes}")
         self.json_path = Path(json_path)
+        self.cache_bytes = int(cache_bytes)
+        self._cache: Dict[int, np.ndarray] = {}
+        self._cached_bytes = 0
         self.images_root = Path(images_root) if images_root else self.json_path.parent
         self.records, self.counts, self.category = load_coco_person(
             self.json_path, self.images_root, category=category, check_files=check_files)
@@ -299,12 +300,19 @@ class CocoPersonDataset:
         return len(self.records)
 
     def load_image(self, index: int) -> np.ndarray:
-        """The RGB image of record ``index``; its size is checked against the json."""
+        """The RGB image of record ``index``; its size is checked against the json. Read-only when cached."""
+        cached = self._cache.get(index)
+        if cached is not None:
+            return cached
         rec = self.records[index]
         image = read_image_rgb(rec.path)
         if image.shape[:2] != (rec.height, rec.width):
             raise CocoFormatError(f"{self.json_path}: image id {rec.image_id} ({rec.path}) is {image.shape[1]}x"
                                   f"{image.shape[0]} but the json says {rec.width}x{rec.height}")
+        if self._cached_bytes + image.nbytes <= self.cache_bytes:
+            image.flags.writeable = False  # shared by every later sample: an in-place edit would be a bug
+            self._cache[index] = image
+            self._cached_bytes += image.nbytes
         return image
 
     def __getitem__(self, index: int) -> Dict[str, Any]:

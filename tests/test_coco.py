@@ -85,6 +85,27 @@ def test_dataset_items_and_images_root(messy: Path, tmp_path: Path) -> None:
         CocoPersonDataset(moved / "ann.json")
 
 
+def test_image_cache_keeps_decoded_images_up_to_its_budget(messy: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import datasets.coco as coco_mod
+
+    reads: List[str] = []
+    real = coco_mod.read_image_rgb
+    monkeypatch.setattr(coco_mod, "read_image_rgb", lambda p: reads.append(Path(p).name) or real(p))
+    one_image = 80 * 100 * 3
+    ds = CocoPersonDataset(messy, cache_bytes=one_image)  # room for one of the two images
+    first = [ds[i]["image"] for i in (0, 1, 0, 1, 0)]
+    assert reads == ["a.png", "b.png", "b.png"]            # a.png decoded once, b.png every time
+    assert first[0] is first[2] and not first[0].flags.writeable  # the cached array, read-only
+    with pytest.raises(ValueError):
+        first[0][0, 0, 0] = 1                              # an in-place edit of a shared image fails loudly
+    assert first[1].flags.writeable and np.array_equal(first[1], first[3])
+    plain = CocoPersonDataset(messy)
+    plain[0]
+    assert plain.cache_bytes == 0 and not plain._cache
+    with pytest.raises(ValueError, match="cache_bytes"):
+        CocoPersonDataset(messy, cache_bytes=-1)
+
+
 def test_missing_image_file_is_named(tmp_path: Path) -> None:
     _png(tmp_path / "ok.png", 10, 10)
     p = _json(tmp_path, [{"id": 1, "file_name": "ok.png", "width": 10, "height": 10},

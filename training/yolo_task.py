@@ -205,7 +205,8 @@ class YoloPersonTask(Task):
     def _coco(self, split: str, all_ranks: bool = True) -> CocoPersonDataset:
         """``all_ranks``: every rank calls this (a collective); else only this rank (the validation set)."""
         path, images = self._source(split, all_ranks)
-        ds = CocoPersonDataset(path, images)
+        cache = int(self.det.cache_images_gb * 2**30) if split == "train" else 0
+        ds = CocoPersonDataset(path, images, cache_bytes=cache)
         log.info("%s set: %s (%d images, %d person boxes; %s)", split, path, len(ds), ds.num_boxes(),
                  ds.counts.as_dict())
         return ds
