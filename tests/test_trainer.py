@@ -312,10 +312,10 @@ def test_worker_init_limits_blas_threads() -> None:
     """The DataLoader workers' init function leaves numpy's BLAS pool one thread (its threads busy-wait)."""
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    from training.trainer import _limit_worker_threads
+    from training.workers import limit_worker_threads
 
     with threadpool_limits(limits=None):  # restores the original limits on exit
-        _limit_worker_threads(0)
+        limit_worker_threads(0)
         blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
         assert blas, "numpy links a BLAS library that threadpoolctl should see"
         assert all(p["num_threads"] == 1 for p in blas)

@@ -121,5 +121,9 @@ class DeviceLoader:
         return len(self.loader)
 
     def __iter__(self) -> Any:
-        for batch in self.loader:
+        from training.workers import single_threaded_opencv_for_fork
+
+        with single_threaded_opencv_for_fork():  # the workers fork here
+            batches = iter(self.loader)
+        for batch in batches:
             yield self.task.to_device(batch, self.device)

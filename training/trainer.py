@@ -55,10 +55,11 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler, g
 from configs.schema import TrainerConfig
 from training import distributed as D
 from training.checkpoint import (FORMAT_VERSION, atomic_save, atomic_write_text, capture_rng, config_hash,
-                                 inference_weights, load_checkpoint, parameters_hash, remove_stale_temporaries, restore_rng,
+                                 load_checkpoint, parameters_hash, remove_stale_temporaries, restore_rng,
                                  seed_everything)
 from training.ema import ModelEMA
 from training.task import DeviceLoader, Task
+from training.workers import limit_worker_threads, single_threaded_opencv_for_fork
 
 __all__ = ["Trainer", "run_folder"]
 
@@ -79,15 +80,6 @@ def run_folder(work_dir: Union[str, os.PathLike], detector: str, run_name: str, 
 
 
 # ------------------------------------------------------------------------------------------------- data
-
-
-def _limit_worker_threads(worker_id: int) -> None:
-    """DataLoader ``worker_init_fn``: one BLAS / OpenMP thread per worker process. torch already gives a worker
-    one intra-op thread, but numpy's OpenBLAS keeps its own pool, whose threads busy-wait between calls and took
-    as much CPU as the worker itself (measured on the 2-core machine: a worker at ~120 % of a core)."""
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(limits=1)
 
 
 class _SeededSamples(Dataset):
@@ -166,7 +158,8 @@ class _InfiniteBatches:
         self.loader, self.sampler = loader, sampler
         self.epoch, first = divmod(start_step, sampler.batches_per_epoch)
         sampler.set_epoch(self.epoch, first)
-        self._it: Iterator[Any] = iter(loader)
+        with single_threaded_opencv_for_fork():  # the workers fork here
+            self._it: Iterator[Any] = iter(loader)
 
     def __next__(self) -> Any:
         try:
@@ -174,7 +167,8 @@ class _InfiniteBatches:
         except StopIteration:
             self.epoch += 1
             self.sampler.set_epoch(self.epoch, 0)
-            self._it = iter(self.loader)
+            with single_threaded_opencv_for_fork():  # (persistent workers: no new fork)
+                self._it = iter(self.loader)
             return next(self._it)
 
 
@@ -389,13 +383,13 @@ class Trainer:
         self.train_loader = DataLoader(
             _SeededSamples(train_ds, self.seed), batch_sampler=self.batch_sampler, collate_fn=self.task.collate,
             num_workers=cfg.num_workers, pin_memory=pin, persistent_workers=cfg.num_workers > 0,
-            worker_init_fn=_limit_worker_threads,
+            worker_init_fn=limit_worker_threads,
             generator=torch.Generator().manual_seed(self.seed))  # keeps the loader off the global RNG
         self.val_loader: Optional[_RecordingLoader] = None
         if self.dist.is_main:
             val = DataLoader(self.task.val_dataset(), batch_size=cfg.batch_size, shuffle=False,
                              collate_fn=self.task.collate, num_workers=cfg.num_workers, pin_memory=pin,
-                             worker_init_fn=_limit_worker_threads,
+                             worker_init_fn=limit_worker_threads,
                              generator=torch.Generator().manual_seed(self.seed))
             self.val_loader = _RecordingLoader(val, self.task, self.device)
 

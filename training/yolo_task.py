@@ -23,11 +23,10 @@ import logging
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import Dataset, get_worker_info
+from torch.utils.data import Dataset
 
 from configs.schema import Config, DatasetKind, YoloPersonConfig
 from datasets.coco import CocoPersonDataset
@@ -61,8 +60,6 @@ class YoloTrainDataset(Dataset):
         return len(self.base)
 
     def __getitem__(self, index: int) -> Dict[str, torch.Tensor]:
-        if get_worker_info() is not None and cv2.getNumThreads() != 1:
-            cv2.setNumThreads(1)  # a loader worker: OpenCV's own thread pool would fight the training threads
         if self.augment:
             # a generator seeded from numpy's global RNG, which the trainer seeds from (seed, epoch, index)
             rng = np.random.default_rng(int(np.random.randint(0, 2**63 - 1, dtype=np.int64)))
