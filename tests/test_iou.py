@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 from runtime.boxes import bev_corners, transform_boxes
 from runtime.iou import (
     _pairwise_hull_area,
-    paired_overlap,
     bev_intersection_area,
     giou_3d,
     intersection_volume,
@@ -300,35 +299,35 @@ def test_full_matrix_matches_shapely() -> None:
 # ---------------------------------------------------------------------------------------------- hand-made values
 
 
-def _one_box(x: float = 0.0, y: float = 0.0, z: float = 0.0, l: float = 1.0, w: float = 1.0, h: float = 1.0,
+def _box(x: float = 0.0, y: float = 0.0, z: float = 0.0, l: float = 1.0, w: float = 1.0, h: float = 1.0,
          yaw: float = 0.0) -> np.ndarray:
     return np.array([[x, y, z, l, w, h, yaw]])
 
 
 def test_known_values() -> None:
     # Unit squares offset by half a side: intersection 0.5, union 1.5.
-    assert iou_bev(_one_box(), _one_box(x=0.5))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
-    assert iou_3d(_one_box(), _one_box(x=0.5))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
+    assert iou_bev(_box(), _box(x=0.5))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
+    assert iou_3d(_box(), _box(x=0.5))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
     # Also offset by half in z: volume 0.25, union 1.75.
-    assert iou_3d(_one_box(), _one_box(x=0.5, z=0.5))[0, 0] == pytest.approx(0.25 / 1.75, abs=1e-12)
+    assert iou_3d(_box(), _box(x=0.5, z=0.5))[0, 0] == pytest.approx(0.25 / 1.75, abs=1e-12)
     # A unit square and its 45-degree rotation about the centre overlap in a regular octagon.
-    assert bev_intersection_area(_one_box(), _one_box(yaw=np.pi / 4))[0, 0] == pytest.approx(2 * (np.sqrt(2) - 1), abs=1e-12)
+    assert bev_intersection_area(_box(), _box(yaw=np.pi / 4))[0, 0] == pytest.approx(2 * (np.sqrt(2) - 1), abs=1e-12)
     # Unit cubes 2 m apart: IoU 0, hull 3 x 1, union 2 -> GIoU = -(3 - 2) / 3.
-    assert giou_3d(_one_box(), _one_box(x=2.0))[0, 0] == pytest.approx(-1 / 3, abs=1e-12)
+    assert giou_3d(_box(), _box(x=2.0))[0, 0] == pytest.approx(-1 / 3, abs=1e-12)
     # Cubes sharing a face (exact in binary floating point): no overlap, GIoU 0.
-    assert intersection_volume(_one_box(), _one_box(x=1.0))[0, 0] == pytest.approx(0.0, abs=1e-12)
-    assert intersection_volume(_one_box(), _one_box(z=1.0))[0, 0] == 0.0
-    assert giou_3d(_one_box(), _one_box(x=1.0))[0, 0] == pytest.approx(0.0, abs=1e-12)
+    assert intersection_volume(_box(), _box(x=1.0))[0, 0] == pytest.approx(0.0, abs=1e-12)
+    assert intersection_volume(_box(), _box(z=1.0))[0, 0] == 0.0
+    assert giou_3d(_box(), _box(x=1.0))[0, 0] == pytest.approx(0.0, abs=1e-12)
     # A 2 x 1 box and its 90-degree rotated copy: a 1 x 1 overlap, union 3.
-    assert iou_bev(_one_box(l=2.0), _one_box(l=2.0, yaw=np.pi / 2))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
+    assert iou_bev(_box(l=2.0), _box(l=2.0, yaw=np.pi / 2))[0, 0] == pytest.approx(1 / 3, abs=1e-12)
     # Small box fully inside a big one: IoU = volume ratio.
-    assert iou_3d(_one_box(l=4, w=4, h=4), _one_box(x=0.3, l=0.1, w=0.2, h=0.5, yaw=1.0))[0, 0] == pytest.approx(
+    assert iou_3d(_box(l=4, w=4, h=4), _box(x=0.3, l=0.1, w=0.2, h=0.5, yaw=1.0))[0, 0] == pytest.approx(
         0.1 * 0.2 * 0.5 / 64, rel=1e-12
     )
 
 
 def test_empty_and_single_inputs() -> None:
-    boxes = _one_box()
+    boxes = _box()
     empty = np.zeros((0, 7))
     for metric in (iou_bev, iou_3d, giou_3d, intersection_volume, bev_intersection_area):
         assert metric(empty, boxes).shape == (0, 1)
@@ -339,34 +338,6 @@ def test_empty_and_single_inputs() -> None:
 
 def test_rejects_wrong_shape() -> None:
     with pytest.raises(ValueError, match=r"boxes_a.*\(N, 7\)"):
-        iou_3d(np.zeros((2, 6)), _one_box())
+        iou_3d(np.zeros((2, 6)), _box())
     with pytest.raises(ValueError, match=r"boxes_b"):
-        iou_bev(_one_box(), np.zeros((2, 8)))
-
-
-@PROPS
-@given(pair=_pairs)
-def test_paired_overlap_is_the_matrix_diagonal(pair: tuple[np.ndarray, np.ndarray]) -> None:
-    """paired_overlap on aligned pairs gives the matrix functions' values (one implementation behind both)."""
-    a, b = pair
-    n = min(len(a), len(b))
-    a, b = a[:n], b[:n]
-    for metric, full in (("iou_2d", iou_bev), ("iou_3d", iou_3d), ("giou_3d", giou_3d)):
-        np.testing.assert_allclose(paired_overlap(metric, a, b), np.diag(full(a, b)), rtol=0, atol=TOL, err_msg=metric)
-    # the BEV GIoU is the 3D GIoU of the same rectangles with equal z extents
-    flat_a, flat_b = a.copy(), b.copy()
-    flat_a[:, 2], flat_b[:, 2], flat_a[:, 5], flat_b[:, 5] = 0.0, 0.0, 1.0, 1.0
-    np.testing.assert_allclose(paired_overlap("giou_2d", a, b), np.diag(giou_3d(flat_a, flat_b)), rtol=0, atol=TOL)
-    # pairs declared disjoint are not computed (the caller's promise), the others are unchanged
-    may = np.arange(n) % 2 == 0
-    got = paired_overlap("iou_2d", a, b, may)
-    np.testing.assert_allclose(got[may], np.diag(iou_bev(a, b))[may], rtol=0, atol=TOL)
-    assert np.all(got[~may] == 0.0)
-
-
-def test_paired_overlap_rejects_bad_input() -> None:
-    with pytest.raises(ValueError, match="unknown pair metric"):
-        paired_overlap("iou_4d", _one_box(), _one_box())
-    with pytest.raises(ValueError, match="pairs must align"):
-        paired_overlap("iou_3d", _one_box(), np.zeros((2, 7)))
-    assert paired_overlap("giou_3d", np.zeros((0, 7)), np.zeros((0, 7))).shape == (0,)
+        iou_bev(_box(), np.zeros((2, 8)))
