@@ -123,3 +123,21 @@ def test_export_loads_the_ema_weights() -> None:
     assert same_state(loaded.state_dict(), avg.state_dict())
     ckpt["ema"] = None
     assert same_state(load_yolo(ckpt, "fake.pt").model.state_dict(), raw.state_dict())
+
+
+def test_run_hash_ignores_the_ema_keys_only_while_the_ema_is_off() -> None:
+    """Run folders made before trainer.ema_* existed keep their hash (EMA off trains exactly as before); an
+    enabled EMA or another ramp is part of the hash."""
+    import dataclasses as dc
+
+    from training.checkpoint import config_hash
+
+    def cfg(**kw):
+        return {"task": "toy", "seed": 0, "trainer": dc.asdict(TrainerConfig(**kw))}
+
+    before = cfg()
+    del before["trainer"]["ema_decay"], before["trainer"]["ema_ramp_steps"]  # a config from before the keys
+    assert config_hash(cfg()) == config_hash(before)
+    assert config_hash(cfg(ema_decay=0.998)) != config_hash(cfg())
+    assert config_hash(cfg(ema_decay=0.998, ema_ramp_steps=200)) != config_hash(cfg(ema_decay=0.998))
+    assert config_hash(cfg(steps=7)) != config_hash(cfg())

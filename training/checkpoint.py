@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FORMAT_VERSION", "CHECKPOINT_KEYS", "RUN_HASH_EXCLUDE", "atomic_save", "atomic_write_text",
+__all__ = ["FORMAT_VERSION", "CHECKPOINT_KEYS", "RUN_HASH_EXCLUDE", "RUN_HASH_NEUTRAL", "atomic_save", "atomic_write_text",
            "load_checkpoint", "remove_stale_temporaries", "config_hash", "capture_rng", "restore_rng",
            "seed_everything", "parameters_hash", "inference_weights"]
 
@@ -38,6 +38,11 @@ CHECKPOINT_KEYS = ("format_version", "step", "model", "ema", "optimizer", "sched
 RUN_HASH_EXCLUDE = ("work_dir", "data_root", "split", "dataset.root", "dataset.kitti.root", "trainer.run_name",
                     "trainer.resume", "trainer.tensorboard", "trainer.log_every", "trainer.num_workers",
                     "trainer.device", "detector.cache_images_gb", "runtime", "export", "eval")
+
+#: Keys (dotted) added after runs were measured, left out of the run hash while they hold these values, which
+#: train exactly as the code did before the key existed (EMA off: nothing averaged, nothing else changes). So a
+#: run folder made before the key keeps its hash; any other value enters the hash as usual.
+RUN_HASH_NEUTRAL: Mapping[str, Any] = {"trainer.ema_decay": 0.0, "trainer.ema_ramp_steps": 2000}
 
 PathLike = Union[str, os.PathLike]
 
@@ -132,11 +137,28 @@ def _drop(config: Mapping[str, Any], dotted: str) -> None:
         del config[head]  # type: ignore[attr-defined]
 
 
-def config_hash(config: Mapping[str, Any], exclude: Iterable[str] = RUN_HASH_EXCLUDE, length: int = 12) -> str:
-    """Stable hex hash of a plain (JSON-able) config, ignoring the dotted keys in ``exclude``."""
+def _get(config: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = config
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return _MISSING
+        node = node[part]
+    return node
+
+
+_MISSING = object()
+
+
+def config_hash(config: Mapping[str, Any], exclude: Iterable[str] = RUN_HASH_EXCLUDE, length: int = 12,
+                neutral: Mapping[str, Any] = RUN_HASH_NEUTRAL) -> str:
+    """Stable hex hash of a plain (JSON-able) config, ignoring the dotted keys in ``exclude`` and those of
+    ``neutral`` that hold their neutral value."""
     cfg = json.loads(json.dumps(config, default=str))  # deep copy, enums and paths as strings
     for key in exclude:
         _drop(cfg, key)
+    for key, value in neutral.items():
+        if _get(cfg, key) == value:
+            _drop(cfg, key)
     blob = json.dumps(cfg, sort_keys=True, separators=(",", ":")).encode("utf-8")
     return hashlib.sha256(blob).hexdigest()[:length]
 
