@@ -38,6 +38,8 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, default_collate
 
+from training.workers import single_threaded_opencv_for_fork
+
 __all__ = ["Task", "Scalar", "DeviceLoader", "move_to_device"]
 
 #: A logged value: a python number or a 0-d tensor.
@@ -121,8 +123,6 @@ class DeviceLoader:
         return len(self.loader)
 
     def __iter__(self) -> Any:
-        from training.workers import single_threaded_opencv_for_fork
-
         with single_threaded_opencv_for_fork():  # the workers fork here
             batches = iter(self.loader)
         for batch in batches:
