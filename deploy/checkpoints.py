@@ -7,8 +7,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Type, TypeVar
 
 from configs.schema import DatasetConfig, TANetPedConfig, YoloPersonConfig
 
-__all__ = ["TANET_NAMES", "YOLO_NAMES", "CheckpointError", "find_latest", "load", "detector_config",
-           "dataset_config"]
+__all__ = ["TANET_NAMES", "YOLO_NAMES", "CheckpointError", "find_latest", "load", "load_weights",
+           "detector_config", "dataset_config"]
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,19 @@ def load(path: str | Path) -> Dict[str, Any]:
     if not isinstance(ckpt.get("config"), dict) or "detector" not in ckpt["config"]:
         raise CheckpointError(f"{path}: the checkpoint holds no training config (key 'config.detector')")
     return ckpt
+
+
+def load_weights(model: Any, ckpt: Dict[str, Any], path: str | Path, what: str) -> None:
+    """Load the weights to export into ``model`` (strictly): the EMA weights when the run kept them
+    (:func:`training.checkpoint.inference_weights`), else the trained ones; CheckpointError naming ``path`` when
+    they do not fit ``what`` (the config's network)."""
+    from training.checkpoint import inference_weights
+
+    try:
+        model.load_state_dict(inference_weights(ckpt))
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: weights do not fit the config's {what}: {e}") from e
+    log.info("%s: %s weights of step %s", path, "EMA" if ckpt.get("ema") else "trained", ckpt.get("step"))
 
 
 def _structured(cls: Type[_C], values: Any, where: str) -> _C:

@@ -14,9 +14,7 @@ import torch
 from configs.schema import TANetPedConfig
 from runtime.detector3d import INPUT_NAMES, OUTPUT_NAMES
 
-from training.checkpoint import inference_weights
-
-from .checkpoints import CheckpointError, detector_config
+from .checkpoints import CheckpointError, detector_config, load_weights
 
 __all__ = ["TorchTANet", "load_tanet", "example_inputs", "export_tanet_onnx"]
 
@@ -45,11 +43,7 @@ def load_tanet(ckpt: Dict[str, Any], path: str | Path) -> TorchTANet:
         raise CheckpointError(f"{path}: not a TANet-ped checkpoint (detector.name={det.name!r})")
     arch = build_arch(det)
     model = build_tanet_from_config(det, arch)
-    try:
-        model.load_state_dict(inference_weights(ckpt))
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: weights do not fit the config's TANet-ped: {e}") from e
-    log.info("%s: %s weights of step %s", path, "EMA" if ckpt.get("ema") else "trained", ckpt.get("step"))
+    load_weights(model, ckpt, path, "TANet-ped")
     return TorchTANet(model=model.eval(), det=det, arch=arch, grid=build_grid(det), anchors=build_anchors(det, arch))
 
 

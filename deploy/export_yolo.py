@@ -21,9 +21,7 @@ from torch import nn
 from configs.schema import YoloPersonConfig
 from runtime.detector2d import INPUT_NAME
 
-from training.checkpoint import inference_weights
-
-from .checkpoints import CheckpointError, detector_config
+from .checkpoints import CheckpointError, detector_config, load_weights
 
 __all__ = ["TorchYolo", "OnnxMish", "load_yolo", "output_names", "onnx_friendly", "export_yolo_onnx"]
 
@@ -47,11 +45,7 @@ def load_yolo(ckpt: Dict[str, Any], path: str | Path) -> TorchYolo:
     if not isinstance(det, YoloPersonConfig):
         raise CheckpointError(f"{path}: not a YOLO person checkpoint (detector.name={det.name!r})")
     model = build_yolo(det.variant, num_classes=det.num_classes)
-    try:
-        model.load_state_dict(inference_weights(ckpt))
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: weights do not fit the config's {det.variant}: {e}") from e
-    log.info("%s: %s weights of step %s", path, "EMA" if ckpt.get("ema") else "trained", ckpt.get("step"))
+    load_weights(model, ckpt, path, det.variant)
     return TorchYolo(model=model.eval(), det=det)
 
 

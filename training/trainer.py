@@ -167,8 +167,7 @@ class _InfiniteBatches:
         except StopIteration:
             self.epoch += 1
             self.sampler.set_epoch(self.epoch, 0)
-            with single_threaded_opencv_for_fork():  # (persistent workers: no new fork)
-                self._it = iter(self.loader)
+            self._it = iter(self.loader)  # persistent workers (num_workers > 0): no new fork here
             return next(self._it)
 
 
