@@ -44,7 +44,7 @@ __all__ = [
     "OneCycleConfig", "TrainerConfig",
     "OnnxConfig", "FusionConfig", "ConversionConfig", "TrackerClassConfig", "TrackerConfig", "PipelineConfig",
     "RuntimeConfig",
-    "ExportConfig", "EvalConfig",
+    "Int8Config", "ExportConfig", "EvalConfig",
     "Config", "register_configs",
 ]
 
@@ -58,6 +58,8 @@ TRACKER_MODES = ("2d", "3d")
 #: Names of ``runtime.kalman.NOISE_PRESETS`` (a test keeps the two in step).
 TRACKER_KALMAN_PRESETS = ("ab3dmot", "ab3dmot_r10")
 TRACKER_ORIENTATION_FLIPS = ("detection", "track")
+#: ``runtime.onnx_meta.VARIANTS``: model precisions an export can hold (a test keeps the two in step).
+MODEL_VARIANTS = ("fp32", "int8", "fp16")
 
 _DEVICE_RE = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
 
@@ -797,10 +799,17 @@ class OnnxConfig:
     #: Threads across operators (only used with parallel execution); 0 lets onnxruntime choose.
     inter_op_threads: int = 0
     providers: List[str] = field(default_factory=lambda: ["CPUExecutionProvider"])
+    #: Precision of the LiDAR model the runtime loads: ``fp32`` (``tanet_ped.onnx``), ``int8`` / ``fp16``
+    #: (``tanet_ped.int8.onnx`` ..., written by ``export.py export.quantize=...``).
+    variant_lidar: str = "fp32"
+    #: Precision of the camera model (``yolo_person.onnx`` / ``yolo_person.int8.onnx`` ...).
+    variant_camera: str = "fp32"
 
     def __post_init__(self) -> None:
         _check_range(f"{self.KEY}.intra_op_threads", self.intra_op_threads, 0)
         _check_range(f"{self.KEY}.inter_op_threads", self.inter_op_threads, 0)
+        _check_choice(f"{self.KEY}.variant_lidar", self.variant_lidar, MODEL_VARIANTS)
+        _check_choice(f"{self.KEY}.variant_camera", self.variant_camera, MODEL_VARIANTS)
         if not self.providers:
             _fail(f"{self.KEY}.providers", list(self.providers), "needs at least one execution provider")
 
@@ -997,10 +1006,27 @@ class PipelineConfig:
     latency_window: int = 1000
     #: Depth estimator of the 2D-to-3D conversion: ``uv_hough`` (thesis) or ``naive`` (centre-pixel median).
     depth_method: str = "uv_hough"
+    #: ``sync``: the camera branch runs inside each step (deterministic; eval.py); ``async``: on its own worker
+    #: thread with a bounded queue, never waited for by the LiDAR branch (real time on the robot).
+    camera_mode: str = "sync"
+    #: async: the oldest camera result (s, sweep time minus image time) a sweep still fuses; default one sweep.
+    camera_max_age: float = 0.1
+    #: ``all``: every camera with an image and a depth image, each camera cycle; ``round_robin``:
+    #: ``cameras_per_sweep`` cameras per sweep, in turn.
+    camera_policy: str = "all"
+    #: round_robin: cameras run per sweep.
+    cameras_per_sweep: int = 1
+    #: async: camera jobs waiting for the worker; a new one replaces the oldest when full (counted as dropped).
+    camera_queue_size: int = 1
 
     def __post_init__(self) -> None:
         _check_range(f"{self.KEY}.latency_window", self.latency_window, 1)
         _check_choice(f"{self.KEY}.depth_method", self.depth_method, ("uv_hough", "naive"))
+        _check_choice(f"{self.KEY}.camera_mode", self.camera_mode, ("sync", "async"))
+        _check_range(f"{self.KEY}.camera_max_age", self.camera_max_age, 0.0)
+        _check_choice(f"{self.KEY}.camera_policy", self.camera_policy, ("all", "round_robin"))
+        _check_range(f"{self.KEY}.cameras_per_sweep", self.cameras_per_sweep, 1)
+        _check_range(f"{self.KEY}.camera_queue_size", self.camera_queue_size, 1)
 
 
 @dataclass
@@ -1028,6 +1054,32 @@ class RuntimeConfig:
 
 
 @dataclass
+class Int8Config:
+    """``export.int8``: the static INT8 quantisation of ``export.quantize=int8`` (deploy/quantize.py)."""
+
+    KEY: ClassVar[str] = "export.int8"
+
+    #: Activation range calibrator: ``minmax``, ``entropy`` or ``percentile`` (ONNX Runtime's).
+    calibration: str = "minmax"
+    #: Val LiDAR sweeps (TANet-ped) and val camera images (YOLO) the activations are calibrated on.
+    calibration_frames: int = 64
+    #: Operator types quantised; the others (attention products, activations, resizes) stay FP32.
+    op_types: List[str] = field(default_factory=lambda: ["Conv", "ConvTranspose", "MatMul", "Gemm"])
+    #: Per-output-channel weight scales (else one per tensor).
+    per_channel: bool = True
+    #: TANet-ped nodes kept FP32: node-name prefixes (e.g. ``/pfn/``); the layers that lose too much accuracy.
+    tanet_fp32_nodes: List[str] = field(default_factory=list)
+    #: YOLO nodes kept FP32 (node-name prefixes).
+    yolo_fp32_nodes: List[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        _check_choice(f"{self.KEY}.calibration", self.calibration, ("minmax", "entropy", "percentile"))
+        _check_range(f"{self.KEY}.calibration_frames", self.calibration_frames, 1)
+        if not self.op_types:
+            _fail(f"{self.KEY}.op_types", list(self.op_types), "needs at least one operator type")
+
+
+@dataclass
 class ExportConfig:
     """``export.py``: checkpoints -> ONNX models + ``runtime.json`` + a parity report (see deploy/)."""
 
@@ -1048,9 +1100,19 @@ class ExportConfig:
     #: LiDAR sweeps / camera frames of the parity check, simulated in memory from the first sequence of the
     #: simulator's ``val`` split (the checkpoint's ``dataset.sim`` overrides applied); 0 skips the check.
     parity_samples: int = 3
+    #: Reduced-precision variants written beside the FP32 files: ``none``, ``int8``, ``fp16`` or ``int8+fp16``
+    #: (``tanet_ped.int8.onnx`` ...; ``quantize_report.json`` compares their accuracy and speed with FP32).
+    quantize: str = "none"
+    #: Val frames of that report (LiDAR sweeps and camera images, evenly spread); 0: the whole val split.
+    accuracy_frames: int = 0
+    int8: Int8Config = field(default_factory=Int8Config)
 
     def __post_init__(self) -> None:
         k = self.KEY
+        parts = [p.strip() for p in str(self.quantize).lower().replace(",", "+").split("+")]
+        if parts != ["none"] and not all(p in MODEL_VARIANTS[1:] for p in parts):
+            _fail(f"{k}.quantize", self.quantize, f"expected none, or a '+' list of {list(MODEL_VARIANTS[1:])}")
+        _check_range(f"{k}.accuracy_frames", self.accuracy_frames, 0)
         _check_range(f"{k}.opset", self.opset, 18, 18)
         _check_range(f"{k}.parity_tolerance", self.parity_tolerance, 0.0, lo_open=True)
         _check_range(f"{k}.parity_samples", self.parity_samples, 0)
@@ -1087,6 +1149,9 @@ class EvalConfig:
     ap_score_floor: float = 0.05
     #: onnxruntime intra-op threads of both detectors; 0: as in ``runtime.json``.
     onnx_threads: int = 0
+    #: Model precision evaluated, ``fp32`` / ``int8`` / ``fp16`` for both detectors; empty: ``runtime.onnx.variant_*``
+    #: of the export's ``runtime.json``.
+    variant: str = ""
     #: Also evaluate the ablation rows (modalities, tracker n_term x mode, fusion rules off) from the cached
     #: detector outputs.
     ablation: bool = True
@@ -1101,6 +1166,8 @@ class EvalConfig:
         _check_range(f"{k}.camera_every", self.camera_every, 0)
         _check_range(f"{k}.ap_score_floor", self.ap_score_floor, hi=1.0)
         _check_range(f"{k}.onnx_threads", self.onnx_threads, 0)
+        if self.variant:
+            _check_choice(f"{k}.variant", self.variant, MODEL_VARIANTS)
 
 
 # -------------------------------------------------------------------------------------------------- root

@@ -24,6 +24,7 @@ from configs.schema import Config
 
 from .checkpoints import TANET_NAMES, YOLO_NAMES, CheckpointError, dataset_config, find_latest, load
 from .metadata import export_info, tanet_meta, write_metadata, yolo_meta
+from .quantize import parse_quantize
 
 __all__ = ["TANET_FILE", "YOLO_FILE", "RUNTIME_FILE", "REPORT_FILE", "resolve_checkpoints", "export_tanet",
            "export_yolo", "run_export"]
@@ -34,6 +35,7 @@ TANET_FILE = "tanet_ped.onnx"
 YOLO_FILE = "yolo_person.onnx"
 RUNTIME_FILE = "runtime.json"
 REPORT_FILE = "export_report.json"
+QUANT_REPORT_FILE = "quantize_report.json"
 
 
 def _given_or_latest(given: str, work_dir: str, names: Tuple[str, ...], what: str, key: str
@@ -135,6 +137,20 @@ def _write_json(path: Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
+def _remove_stale_variants(out_dir: Path, files: list, keep: list) -> None:
+    """Reduced-precision files of a model exported anew that this export does not rewrite: removed (they belong
+    to the previous weights)."""
+    from runtime.onnx_meta import VARIANTS, variant_path
+
+    for name in filter(None, files):
+        for v in VARIANTS[1:]:
+            old = variant_path(out_dir / name, v)
+            if v not in keep and old.exists():
+                log.warning("%s: from an earlier export of other weights: removed (export.quantize=%s)", old,
+                            ",".join(keep) or "none")
+                old.unlink()
+
+
 def run_export(conf: Config, runtime_plain: Dict[str, Any]) -> Dict[str, Any]:
     """Export the checkpoints chosen by :func:`resolve_checkpoints` into ``conf.export.out_dir``.
 
@@ -157,6 +173,19 @@ def run_export(conf: Config, runtime_plain: Dict[str, Any]) -> Dict[str, Any]:
         report["models"]["yolo_person"] = export_yolo(conf, yolo_path, out_dir)
     else:
         report["skipped"].append("yolo_person")
+    _remove_stale_variants(out_dir, [TANET_FILE if "tanet_ped" in report["models"] else None,
+                                     YOLO_FILE if "yolo_person" in report["models"] else None],
+                           parse_quantize(conf.export.quantize))
+    if parse_quantize(conf.export.quantize):
+        from .quantize import export_variants
+
+        done = report["models"]
+        quant = export_variants(conf, (tanet_path, out_dir / TANET_FILE) if "tanet_ped" in done else None,
+                                (yolo_path, out_dir / YOLO_FILE) if "yolo_person" in done else None)
+        for name, files in quant["models"].items():
+            report["models"][name]["variants"] = files
+        _write_json(out_dir / QUANT_REPORT_FILE, quant)
+        report["quantize_report"] = str(out_dir / QUANT_REPORT_FILE)
     _write_json(out_dir / RUNTIME_FILE, runtime_plain)
     report["runtime_json"] = str(out_dir / RUNTIME_FILE)
     _write_json(out_dir / REPORT_FILE, report)

@@ -2,11 +2,12 @@
 batch of one, dynamic pillar count ``P``); voxelisation and decoding stay in numpy (:mod:`runtime.detector3d`)."""
 from __future__ import annotations
 
+import contextlib
 import logging
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Iterator, Optional
 
 import numpy as np
 import torch
@@ -63,6 +64,31 @@ def example_inputs(grid: Any, points: Optional[np.ndarray] = None, seed: int = 0
     return inputs
 
 
+@contextlib.contextmanager
+def _plain_scatter_reduce(opset: int) -> Iterator[None]:
+    """Export ``Tensor.scatter_reduce`` as one ``ScatterElements`` node while the context is open.
+
+    torch's own symbolic wraps it in two ``If`` nodes for a rank-0 ``self`` (never the case here: the pillar max
+    scatters into ``(P, C)``); ONNX Runtime's INT8 quantiser cannot handle those subgraphs (the quantised graph
+    fails to load). Only ``include_self=True`` with sum / prod / amin / amax maps onto ONNX's reductions.
+    """
+    from torch.onnx import register_custom_op_symbolic, symbolic_helper, unregister_custom_op_symbolic
+
+    modes = {"sum": "add", "prod": "mul", "amin": "min", "amax": "max"}
+
+    @symbolic_helper.parse_args("v", "i", "v", "v", "s", "b")
+    def scatter_reduce(g: Any, self: Any, dim: int, index: Any, src: Any, reduce: str, include_self: bool) -> Any:
+        if reduce not in modes or not include_self:
+            raise RuntimeError(f"scatter_reduce(reduce={reduce!r}, include_self={include_self}) has no ONNX form")
+        return g.op("ScatterElements", self, index, src, axis_i=dim, reduction_s=modes[reduce])
+
+    register_custom_op_symbolic("aten::scatter_reduce", scatter_reduce, opset)
+    try:
+        yield
+    finally:
+        unregister_custom_op_symbolic("aten::scatter_reduce", opset)
+
+
 def export_tanet_onnx(tanet: TorchTANet, out_path: str | Path, opset: int,
                       inputs: Dict[str, np.ndarray]) -> Path:
     """Trace ``TANetPedExport(model, batch_size=1)`` on ``inputs`` and write ``out_path`` (no metadata yet).
@@ -79,7 +105,7 @@ def export_tanet_onnx(tanet: TorchTANet, out_path: str | Path, opset: int,
     out_path.parent.mkdir(parents=True, exist_ok=True)
     wrapper = TANetPedExport(tanet.model, batch_size=1).eval()
     args = tuple(torch.from_numpy(np.ascontiguousarray(inputs[k])) for k in INPUT_NAMES)
-    with warnings.catch_warnings(), torch.no_grad():
+    with warnings.catch_warnings(), torch.no_grad(), _plain_scatter_reduce(int(opset)):
         warnings.simplefilter("ignore")  # TracerWarnings about python ints; the batch size is fixed on purpose
         torch.onnx.export(wrapper, args, str(out_path), input_names=list(INPUT_NAMES),
                           output_names=list(OUTPUT_NAMES), opset_version=int(opset), dynamo=False,

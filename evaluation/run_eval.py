@@ -42,6 +42,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from evaluation._frames import nan_to_none
+from runtime.onnx_meta import variant_path
 from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_rows, lidar_only_fusion, replay,
                                  tracks_to_lidar)
 
@@ -185,11 +186,14 @@ class _Recorder:
         return out
 
 
-def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_floor: float = -1.0
-                        ) -> Tuple[Dict[str, Any], Any, Any]:
+def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_floor: float = -1.0,
+                        variant: str = "") -> Tuple[Dict[str, Any], Any, Any]:
     """``(runtime.json dict, Detector3D or None, Detector2D or None)`` of an export.
 
-    ``score_floor`` >= 0 lowers the detectors' own score thresholds to it (never raises them).
+    ``score_floor`` >= 0 lowers the detectors' own score thresholds to it (never raises them). ``variant``
+    (``fp32`` / ``int8`` / ``fp16``) picks the model files of both detectors; empty: ``runtime.onnx.variant_*``.
+    The returned config has ``runtime.pipeline.camera_mode`` set to ``sync``: evaluation runs every frame's
+    cameras in its own step, whatever the robot uses.
 
     Raises:
         EvalInputError: no ``runtime.json`` or no model at all.
@@ -203,17 +207,27 @@ def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_flo
     kw = {"intra_op_threads": int(onnx_threads or onnx.get("intra_op_threads", 0)),
           "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers")}
     pipe = dict(cfg.get("pipeline") or {})
+    if pipe.get("camera_mode", "sync") != "sync":
+        log.info("%s: runtime.pipeline.camera_mode=%s: evaluated as sync", rt, pipe["camera_mode"])
+        cfg["pipeline"] = {**pipe, "camera_mode": "sync"}
+    files = {}
+    for name, key in (("tanet_ped", "variant_lidar"), ("yolo_person", "variant_camera")):
+        v = variant or onnx.get(key, "fp32")
+        files[name] = variant_path(d / f"{name}.onnx", v)
+        if v != "fp32" and not files[name].is_file():
+            raise EvalInputError(f"{files[name]}: missing (`export.py export.quantize={v}` writes it)")
+    tanet_file, yolo_file = files["tanet_ped"], files["yolo_person"]
     det3d = det2d = None
-    if (d / "tanet_ped.onnx").is_file() and pipe.get("enable_lidar", True):
+    if tanet_file.is_file() and pipe.get("enable_lidar", True):
         from runtime.detector3d import Detector3D
 
-        det3d = Detector3D.from_onnx(d / "tanet_ped.onnx", **kw)
+        det3d = Detector3D.from_onnx(tanet_file, **kw)
         if 0.0 <= score_floor < det3d.params.score_threshold:
             det3d.params = dataclasses.replace(det3d.params, score_threshold=float(score_floor))
-    if (d / "yolo_person.onnx").is_file() and pipe.get("enable_camera", True):
+    if yolo_file.is_file() and pipe.get("enable_camera", True):
         from runtime.detector2d import Detector2D
 
-        det2d = Detector2D.from_onnx(d / "yolo_person.onnx", **kw)
+        det2d = Detector2D.from_onnx(yolo_file, **kw)
         if 0.0 <= score_floor < det2d.params.conf_threshold:
             det2d.params = dataclasses.replace(det2d.params, conf_threshold=float(score_floor))
     if det3d is None and det2d is None:
@@ -567,7 +581,7 @@ def run_eval(conf: Any) -> Dict[str, Any]:
     ev = conf.eval
     out_dir = Path(ev.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    runtime_cfg, det3d, det2d = load_pipeline_parts(ev.export_dir, ev.onnx_threads, ev.ap_score_floor)
+    runtime_cfg, det3d, det2d = load_pipeline_parts(ev.export_dir, ev.onnx_threads, ev.ap_score_floor, ev.variant)
     seqs, skipped = load_sequences(conf)
     log.info("evaluating %d sequence(s) %s with the export %s (LiDAR %s, camera %s)", len(seqs),
              [s.name for s in seqs], ev.export_dir, det3d is not None, det2d is not None)
@@ -576,6 +590,7 @@ def run_eval(conf: Any) -> Dict[str, Any]:
     metrics: Dict[str, Any] = {
         "meta": {"split": str(conf.split), "export_dir": str(ev.export_dir), "data_dir": ev.data_dir,
                  "max_frames": ev.max_frames, "camera_every": ev.camera_every,
+                 "variant": ev.variant or "runtime.json",
                  "camera_gap_lidar_only": ev.camera_gap_lidar_only, "ap_score_floor": ev.ap_score_floor,
                  "lidar_score_threshold": runtime_cfg["lidar_score_threshold"],
                  "camera_score_threshold": runtime_cfg["camera_score_threshold"],

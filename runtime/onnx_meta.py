@@ -287,6 +287,19 @@ def open_session(path: str | Path, kind: str, intra_op_threads: int = 0, inter_o
     return sess, meta
 
 
+#: Model precisions an export can hold: ``<name>.onnx`` (FP32) and ``<name>.<variant>.onnx`` beside it.
+VARIANTS = ("fp32", "int8", "fp16")
+
+
+def variant_path(fp32_path: str | Path, variant: str) -> Path:
+    """The file of ``variant`` of the model whose FP32 file is ``fp32_path``: ``tanet_ped.onnx`` ->
+    ``tanet_ped.int8.onnx`` (``fp32``: the path itself). ValueError on an unknown variant."""
+    p = Path(fp32_path)
+    if variant not in VARIANTS:
+        raise ValueError(f"model variant must be one of {list(VARIANTS)}, got {variant!r}")
+    return p if variant == "fp32" else p.with_name(f"{p.stem}.{variant}{p.suffix}")
+
+
 def read_metadata(path: str | Path) -> dict[str, str]:
     """The raw ``metadata_props`` of an ONNX model (key -> string), read through onnxruntime."""
     path = Path(path)

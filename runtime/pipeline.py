@@ -4,10 +4,16 @@ One :meth:`Pipeline.step` per LiDAR sweep (:class:`Frame`):
 
 1. **LiDAR**: :func:`runtime.points.clean_points` (NaN / inf / zero returns dropped), then ``det3d(points)``
    -> boxes ``(M, 7)`` in the LiDAR frame; boxes scoring below ``lidar_score_threshold`` are dropped.
-2. **Cameras** (concurrently with 1 on a persistent 2-worker thread pool; ONNX Runtime releases the GIL):
-   ``det2d(images)`` on the cameras that have both an image and a depth image -> ``(x1, y1, x2, y2)`` pixel
+2. **Cameras**: ``det2d(images)`` on the cameras that have both an image and a depth image (all of them, or
+   ``cameras_per_sweep`` of them in turn with ``camera_policy: round_robin``) -> ``(x1, y1, x2, y2)`` pixel
    boxes; boxes below ``camera_score_threshold`` are dropped; the rest become ``(u, v, w, h)`` and are lifted to
    3D LiDAR-frame boxes by :func:`runtime.conversion.convert_all_cameras` with the aligned depth images.
+   ``camera_mode: sync``: in the same step, concurrently with 1 on a persistent 2-worker thread pool
+   (``parallel``; ONNX Runtime releases the GIL). ``camera_mode: async``: on a
+   :class:`runtime.camera_worker.CameraWorker` thread with a bounded queue; the LiDAR branch never waits: each
+   sweep fuses the newest finished camera result not fused before and not older than ``camera_max_age`` (s,
+   sensor time; 1 ms tolerance), moved from the images' pose to the sweep's pose. Older results are counted as
+   late, replaced jobs as dropped (:meth:`Pipeline.camera_stats`).
 3. **Fusion** (:func:`runtime.fusion.fuse`) in the LiDAR frame; the fused boxes are moved to the world frame
    with the frame's pose ``T_world_from_lidar``.
 4. **Tracking** (:class:`runtime.tracker.Tracker`) of the world-frame boxes at the frame's timestamp.
@@ -31,6 +37,8 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sys
+import threading
 import time
 from collections import Counter, deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -40,14 +48,15 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .boxes import BOX_DIM
+from .boxes import BOX_DIM, transform_boxes
 from .calib import RigCalib, default_jackal_rig
+from .camera_worker import CameraJob, CameraResult, CameraWorker
 from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, ConversionParams, ConversionResult,
                          convert_all_cameras)
 from .fusion import FusionParams, FusionResult, fuse
 from .points import clean_points
 from .tracker import TRACK_DTYPE, Tracker
-from .transforms import check_rigid
+from .transforms import check_rigid, invert_se3
 from .voxelize import _fields_from_dict, _to_jsonable
 
 __all__ = ["MODULES", "DEFAULT_PIPELINE", "Frame", "PipelineParams", "StepResult", "Pipeline", "format_latency"]
@@ -60,7 +69,14 @@ MODULES = ("det3d", "det2d", "conversion", "fusion", "tracking", "total")
 #: ``runtime.pipeline`` used when a runtime config has no such section (mirrors ``configs.schema.PipelineConfig``;
 #: a test checks that they agree).
 DEFAULT_PIPELINE: dict[str, Any] = {"enable_lidar": True, "enable_camera": True, "parallel": True,
-                                    "latency_window": 1000, "depth_method": "uv_hough"}
+                                    "latency_window": 1000, "depth_method": "uv_hough", "camera_mode": "sync",
+                                    "camera_max_age": 0.1, "camera_policy": "all", "cameras_per_sweep": 1,
+                                    "camera_queue_size": 1}
+#: ``runtime.pipeline.camera_mode`` / ``camera_policy`` choices.
+CAMERA_MODES = ("sync", "async")
+CAMERA_POLICIES = ("all", "round_robin")
+#: Slack on ``camera_max_age`` (s): a result exactly one sweep old is still fresh despite float rounding.
+AGE_TOLERANCE = 1e-3
 
 Det3D = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 Det2D = Callable[[list[np.ndarray]], list[tuple[np.ndarray, np.ndarray]]]
@@ -106,6 +122,12 @@ class PipelineParams:
         parallel: run the two detectors concurrently on a 2-thread pool (``False``: one after the other).
         latency_window: steps kept for :meth:`Pipeline.latency` (>= 1).
         depth_method: conversion depth estimator, ``uv_hough`` (thesis) or ``naive``.
+        camera_mode: ``sync`` (cameras in the same step) or ``async`` (own worker thread, never waited for).
+        camera_max_age: async: oldest camera result (s, sweep time minus image time) still fused.
+        camera_policy: ``all`` (every camera with input, each camera cycle) or ``round_robin``
+            (``cameras_per_sweep`` cameras per sweep, in turn).
+        cameras_per_sweep: round_robin: cameras per sweep (>= 1).
+        camera_queue_size: async: pending camera jobs kept (>= 1); a full queue drops the oldest.
     """
 
     enable_lidar: bool
@@ -113,6 +135,11 @@ class PipelineParams:
     parallel: bool
     latency_window: int
     depth_method: str
+    camera_mode: str
+    camera_max_age: float
+    camera_policy: str
+    cameras_per_sweep: int
+    camera_queue_size: int
 
     def __post_init__(self) -> None:
         for name in ("enable_lidar", "enable_camera", "parallel"):
@@ -122,6 +149,19 @@ class PipelineParams:
             raise ValueError(f"PipelineParams.latency_window must be an integer >= 1, got {self.latency_window!r}")
         if self.depth_method not in METHODS:
             raise ValueError(f"PipelineParams.depth_method must be one of {list(METHODS)}, got {self.depth_method!r}")
+        if self.camera_mode not in CAMERA_MODES:
+            raise ValueError(f"PipelineParams.camera_mode must be one of {list(CAMERA_MODES)}, got "
+                             f"{self.camera_mode!r}")
+        if self.camera_policy not in CAMERA_POLICIES:
+            raise ValueError(f"PipelineParams.camera_policy must be one of {list(CAMERA_POLICIES)}, got "
+                             f"{self.camera_policy!r}")
+        age = self.camera_max_age
+        if isinstance(age, bool) or not isinstance(age, (int, float)) or not (math.isfinite(age) and age >= 0):
+            raise ValueError(f"PipelineParams.camera_max_age must be a finite number >= 0 (s), got {age!r}")
+        for name in ("cameras_per_sweep", "camera_queue_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"PipelineParams.{name} must be an integer >= 1, got {v!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return _to_jsonable(asdict(self))
@@ -208,11 +248,19 @@ class Pipeline:
                         "near range)", fusion.lidar_range[0])
             fusion = replace(fusion, lidar_range=(0.0, fusion.lidar_range[1]))
         self.fusion = fusion
+        self._lock = threading.Lock()  # skips, error kinds and latency deques are written by the camera worker too
         self.skips: Counter[str] = Counter()
         self.camera_skips: dict[str, Counter[str]] = {c.name: Counter() for c in rig.cameras}
+        self._error_kinds: Counter[tuple[str, str]] = Counter()
         self._lat: dict[str, deque[float]] = {m: deque(maxlen=int(params.latency_window)) for m in MODULES}
-        both = params.parallel and self.lidar_on and self.camera_on
+        self._ages: deque[float] = deque(maxlen=int(params.latency_window))
+        self._cam_counts: Counter[str] = Counter()
+        self._rr = 0  # round-robin: the next camera to look at
+        is_async = params.camera_mode == "async" and self.camera_on
+        both = params.parallel and self.lidar_on and self.camera_on and not is_async
         self._pool = ThreadPoolExecutor(2, thread_name_prefix="pipeline") if both else None
+        self._worker = (CameraWorker(self._camera_job, params.camera_queue_size, name="pipeline-camera")
+                        if is_async else None)
         self.last: StepResult | None = None
         self._tracks = np.zeros(0, TRACK_DTYPE)
 
@@ -230,10 +278,7 @@ class Pipeline:
         """From the ``runtime`` config section as a dict (``dataclasses.asdict(RuntimeConfig())`` or an export's
         ``runtime.json``); ``enable_*`` override ``runtime.pipeline.enable_*`` when not ``None``."""
         cfg = dict(runtime_cfg)
-        pipe = dict(cfg.get("pipeline") or {})
-        if not pipe:
-            logger.warning("pipeline: runtime config has no 'pipeline' section: using %s", DEFAULT_PIPELINE)
-            pipe = dict(DEFAULT_PIPELINE)
+        pipe = _pipeline_section(cfg)
         if enable_lidar is not None:
             pipe["enable_lidar"] = bool(enable_lidar)
         if enable_camera is not None:
@@ -244,19 +289,30 @@ class Pipeline:
 
     @classmethod
     def from_export(cls, export_dir: str | Path, rig: RigCalib | str | Path | None = None,
-                    enable_lidar: bool | None = None, enable_camera: bool | None = None) -> "Pipeline":
-        """From ``export.py``'s output: ``runtime.json``, ``tanet_ped.onnx`` and ``yolo_person.onnx``.
+                    enable_lidar: bool | None = None, enable_camera: bool | None = None,
+                    variant: str | None = None, overrides: Mapping[str, Any] | None = None) -> "Pipeline":
+        """From ``export.py``'s output: ``runtime.json`` and the ONNX models of the enabled branches.
 
-        ``rig``: a :class:`RigCalib`, a rig JSON path, or ``None`` (:func:`runtime.calib.default_jackal_rig`).
+        Args:
+            rig: a :class:`RigCalib`, a rig JSON path, or ``None`` (:func:`runtime.calib.default_jackal_rig`).
+            enable_lidar, enable_camera: override ``runtime.pipeline.enable_*`` when not ``None``.
+            variant: model precision for both detectors, ``fp32`` / ``int8`` / ``fp16``
+                (:data:`runtime.onnx_meta.VARIANTS`); ``None``: ``runtime.onnx.variant_lidar`` /
+                ``variant_camera`` of ``runtime.json`` (``fp32`` when absent). ``tanet_ped.onnx`` is the FP32
+                file, ``tanet_ped.int8.onnx`` its INT8 variant (``export.py export.quantize=int8``).
+            overrides: nested ``runtime`` keys merged over ``runtime.json``, e.g.
+                ``{"pipeline": {"camera_mode": "async"}, "onnx": {"intra_op_threads": 1}}``.
         Only the ONNX files of the enabled branches are loaded.
         """
+        from .onnx_meta import variant_path
+
         d = Path(export_dir)
-        cfg = json.loads((d / "runtime.json").read_text())
+        cfg = _merge(json.loads((d / "runtime.json").read_text()), overrides or {})
         if rig is None:
             rig = default_jackal_rig()
         elif not isinstance(rig, RigCalib):
             rig = RigCalib.load(rig)
-        pipe = dict(cfg.get("pipeline") or DEFAULT_PIPELINE)
+        pipe = _pipeline_section(cfg)
         lidar = pipe["enable_lidar"] if enable_lidar is None else enable_lidar
         camera = pipe["enable_camera"] if enable_camera is None else enable_camera
         onnx = dict(cfg.get("onnx") or {})
@@ -264,21 +320,25 @@ class Pipeline:
               "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers")}
         det3d = det2d = None
         if lidar:
-            path = _require(d / "tanet_ped.onnx")
+            path = _require(variant_path(d / "tanet_ped.onnx", variant or onnx.get("variant_lidar", "fp32")))
             from .detector3d import Detector3D  # the detectors pull in onnxruntime: load only what is used
             det3d = Detector3D.from_onnx(path, **kw)
         if camera:
-            path = _require(d / "yolo_person.onnx")
+            path = _require(variant_path(d / "yolo_person.onnx", variant or onnx.get("variant_camera", "fp32")))
             from .detector2d import Detector2D
             det2d = Detector2D.from_onnx(path, **kw)
         return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera)
 
     # ------------------------------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the detector thread pool (the pipeline can still step, serially)."""
+        """Stop the detector thread pool and the camera worker (the pipeline can still step, serially, with the
+        camera branch in the step)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
 
     def __enter__(self) -> "Pipeline":
         return self
@@ -290,11 +350,21 @@ class Pipeline:
         """Forget tracks, time, skip counts and latency statistics."""
         self.tracker.reset()
         self._tracks = np.zeros(0, TRACK_DTYPE)
-        self.skips.clear()
-        for c in self.camera_skips.values():
-            c.clear()
-        for q in self._lat.values():
-            q.clear()
+        if self._worker is not None:
+            self._worker.wait_idle(5.0)
+            self._worker.take_newest()
+            self._worker.stats.clear()
+            self._worker.error_kinds.clear()
+        with self._lock:
+            self.skips.clear()
+            for c in self.camera_skips.values():
+                c.clear()
+            for q in self._lat.values():
+                q.clear()
+            self._ages.clear()
+            self._cam_counts.clear()
+            self._error_kinds.clear()
+        self._rr = 0
         self.last = None
 
     @property
@@ -305,7 +375,25 @@ class Pipeline:
     def latency(self) -> dict[str, dict[str, float]]:
         """Per module (:data:`MODULES`, those that ran): ``mean``, ``std``, ``p50``, ``p95`` (ms) and ``n`` over
         the last ``latency_window`` steps that ran it."""
-        return {m: _percentile_stats(q) for m, q in self._lat.items() if len(q)}
+        with self._lock:
+            return {m: _percentile_stats(list(q)) for m, q in self._lat.items() if len(q)}
+
+    def camera_stats(self) -> dict[str, Any]:
+        """The camera branch's counters: ``mode``; ``submitted`` / ``dropped`` (replaced in the queue before they
+        ran) / ``completed`` / ``superseded`` (finished but a newer one was fused) / ``errors`` jobs and
+        ``error_kinds`` (async only); ``fused`` and ``late`` (older than ``camera_max_age`` when taken) results;
+        ``age_ms`` (sweep time minus image time of the fused results: p50, p95, max)."""
+        with self._lock:
+            out: dict[str, Any] = {"mode": self.params.camera_mode, "fused": self._cam_counts["fused"],
+                                   "late": self._cam_counts["late"]}
+            ages = list(self._ages)
+        if self._worker is not None:
+            out.update(dict(self._worker.stats))
+            out["error_kinds"] = dict(self._worker.error_kinds)
+        if ages:
+            a = np.asarray(ages) * 1e3
+            out["age_ms"] = {"p50": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+        return out
 
     # ------------------------------------------------------------------------------------------ step
     def step(self, frame: Frame) -> np.ndarray:
@@ -326,19 +414,25 @@ class Pipeline:
             return self.tracks
         lat: dict[str, float] = {}
         points = self._lidar_input(frame) if self.lidar_on else None
-        cams = self._camera_input(frame) if self.camera_on else []
-        images = [frame.images[i] for i in cams] if cams and frame.images is not None else []
-        (lb, ls), dets = self._detect(points, images, lat)
+        cams = self._schedule(self._camera_input(frame)) if self.camera_on else []
+        images = [frame.images[i] for i in cams] if cams else []  # type: ignore[index]
+        depths = [frame.depths[i] for i in cams] if cams else []  # type: ignore[index]
         conv = None
-        if self.camera_on:
-            conv, lat["conversion"] = _timed(self._convert, cams, dets, frame.depths)
+        if self._worker is not None:  # async: hand the images over, never wait for them
+            if cams:
+                self._worker.submit(CameraJob(t, pose, cams, images, depths))
+            (lb, ls), _ = self._detect(points, [], lat)
+            conv = self._fresh_camera_result(t, pose)
+        else:
+            (lb, ls), dets = self._detect(points, images, lat)
+            if self.camera_on:
+                conv, lat["conversion"] = _timed(self._convert, cams, dets, depths)
         fused, lat["fusion"] = _timed(fuse, lb, ls, None if conv is None else conv.boxes,
                                       None if conv is None else conv.scores, self.fusion, pose)
         tracks, lat["tracking"] = _timed(self.tracker.step, fused.boxes_world, fused.scores, t)
         self._tracks = tracks
         lat["total"] = (time.perf_counter() - t0) * 1e3
-        for m, v in lat.items():
-            self._lat[m].append(v)
+        self._record(lat)
         self.last = StepResult(lb, ls, conv, fused, tracks.copy(), lat)
         return tracks
 
@@ -355,14 +449,75 @@ class Pipeline:
                 raise ValueError(f"Frame.{name}: the rig has {n} cameras {self.rig.names}, got {len(items)} entries")
         return t, pose
 
+    def _record(self, lat: Mapping[str, float]) -> None:
+        with self._lock:
+            for m, v in lat.items():
+                self._lat[m].append(v)
+
     def _skip(self, reason: str, msg: str, camera: str | None = None) -> None:
         """Count a skip; warn on its first occurrence (per camera) and every 100th after."""
-        self.skips[reason] += 1
-        n = self.skips[reason]
-        if camera is not None:
-            self.camera_skips[camera][reason] += 1
-            n = self.camera_skips[camera][reason]
+        with self._lock:
+            self.skips[reason] += 1
+            n = self.skips[reason]
+            if camera is not None:
+                self.camera_skips[camera][reason] += 1
+                n = self.camera_skips[camera][reason]
         (logger.warning if n == 1 or n % 100 == 0 else logger.debug)("pipeline: %s (%s, %d times)", msg, reason, n)
+
+    def _error(self, branch: str, what: str) -> None:
+        """Count ``<branch>_error`` for the exception being handled; the traceback is logged the first time per
+        exception type, a one-line warning every 100th time after."""
+        kind = type(sys.exc_info()[1]).__name__
+        with self._lock:
+            self.skips[f"{branch}_error"] += 1
+            self._error_kinds[(branch, kind)] += 1
+            n = self._error_kinds[(branch, kind)]
+        if n == 1:
+            logger.exception("pipeline: %s failed (%s): %s (traceback once per kind, counted in skips)", branch,
+                             kind, what)
+        elif n % 100 == 0:
+            logger.warning("pipeline: %s failed (%s) %d times: %s", branch, kind, n, what)
+
+    def _schedule(self, cams: list[int]) -> list[int]:
+        """The cameras to run this sweep: all of ``cams`` (policy ``all``) or the next ``cameras_per_sweep`` of
+        them in rig order after the last one run (``round_robin``), ascending."""
+        if self.params.camera_policy != "round_robin" or not cams:
+            return cams
+        n, avail, picked = len(self.rig.cameras), set(cams), []
+        for j in range(n):
+            i = (self._rr + j) % n
+            if i in avail:
+                picked.append(i)
+                if len(picked) == self.params.cameras_per_sweep:
+                    break
+        self._rr = (picked[-1] + 1) % n
+        return sorted(picked)
+
+    def _camera_job(self, job: CameraJob) -> CameraResult:
+        """The camera branch of one job, on the camera worker's thread (async mode)."""
+        dets, det_ms = _timed(self._camera_boxes, job.images)
+        conv, conv_ms = _timed(self._convert, job.cams, dets, job.depths)
+        lat = {"det2d": det_ms, "conversion": conv_ms}
+        self._record(lat)
+        return CameraResult(job.timestamp, job.pose, conv, lat)
+
+    def _fresh_camera_result(self, t: float, pose: np.ndarray) -> ConversionResult:
+        """Async: the newest finished camera result, moved to the sweep's LiDAR frame, when it is at most
+        ``camera_max_age`` old (else counted ``late``); an empty result when there is none."""
+        res = self._worker.take_newest() if self._worker is not None else None
+        if res is not None:
+            age = t - res.timestamp
+            with self._lock:
+                fresh = -AGE_TOLERANCE <= age <= self.params.camera_max_age + AGE_TOLERANCE
+                self._cam_counts["fused" if fresh else "late"] += 1
+                if fresh:
+                    self._ages.append(age)
+            if fresh:
+                conv = res.conversion
+                if len(conv.boxes) and not np.array_equal(res.pose, pose):
+                    conv = replace(conv, boxes=transform_boxes(invert_se3(pose) @ res.pose, conv.boxes))
+                return conv
+        return self._convert([], [], [])
 
     def _lidar_input(self, frame: Frame) -> np.ndarray | None:
         """The cleaned ``(N, 4)`` float32 cloud, or ``None`` (counted skip) when missing, malformed or empty."""
@@ -423,8 +578,7 @@ class Pipeline:
             if len(scores) != len(boxes):
                 raise ValueError(f"det3d returned {len(boxes)} boxes but {len(scores)} scores")
         except Exception:  # a detector failure must not stop the robot: the camera branch goes on
-            self.skips["det3d_error"] += 1
-            logger.exception("pipeline: det3d failed: LiDAR branch skipped this frame")
+            self._error("det3d", "LiDAR branch skipped this frame")
             return _empty_boxes()
         keep = scores >= self.lidar_score_threshold
         return boxes[keep], scores[keep]
@@ -444,22 +598,42 @@ class Pipeline:
                 res.append((np.column_stack([b[:, :2], b[:, 2:] - b[:, :2]]), s[keep]))
             return res
         except Exception:  # see _lidar_boxes
-            self.skips["det2d_error"] += 1
-            logger.exception("pipeline: det2d failed: camera branch skipped this frame")
+            self._error("det2d", "camera branch skipped this frame")
             return [_empty_boxes() for _ in images]
 
     def _convert(self, cams: list[int], dets: list[tuple[np.ndarray, np.ndarray]],
-                 depths: list[np.ndarray | None] | None) -> ConversionResult:
-        """Lift the boxes of the used cameras; ``camera_index`` refers to ``rig.cameras``."""
+                 depths: list[np.ndarray | None]) -> ConversionResult:
+        """Lift the boxes of the used cameras (``depths``: one per entry of ``cams``); ``camera_index`` refers to
+        ``rig.cameras``."""
         sub = RigCalib(cameras=[self.rig.cameras[i] for i in cams], lidar_height=self.rig.lidar_height)
-        ds = [depths[i] for i in cams] if depths is not None else []
-        res = convert_all_cameras(dets, ds, sub, self.conversion, self.params.depth_method)
+        res = convert_all_cameras(dets, list(depths), sub, self.conversion, self.params.depth_method)
         res.camera_index = np.asarray(cams, dtype=np.int64)[res.camera_index] if cams else res.camera_index
         for name, status in res.status.items():
             if status in (STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH):  # conversion already warned, naming the camera
-                self.skips[status] += 1
-                self.camera_skips[name][status] += 1
+                with self._lock:
+                    self.skips[status] += 1
+                    self.camera_skips[name][status] += 1
         return res
+
+
+def _pipeline_section(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """``runtime.pipeline`` of a runtime config; keys it lacks (an export older than them) take the defaults of
+    :data:`DEFAULT_PIPELINE`, logged."""
+    pipe = dict(cfg.get("pipeline") or {})
+    if not pipe:
+        logger.warning("pipeline: runtime config has no 'pipeline' section: using %s", DEFAULT_PIPELINE)
+    missing = {k: v for k, v in DEFAULT_PIPELINE.items() if k not in pipe}
+    if pipe and missing:
+        logger.info("pipeline: runtime config lacks runtime.pipeline keys %s: defaults used", missing)
+    return {**missing, **pipe}
+
+
+def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with the nested mapping ``over`` merged in (dicts merged key by key, other values replaced)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
 
 
 def _require(path: Path) -> Path:

@@ -101,7 +101,7 @@ class VoxelWiseAttention(nn.Module):
         # FC([x, mean]) = x W_x + (mean W_m + b): the mean part once per pillar, no (N, C + 3) concatenation.
         w, c = self.point_fc.weight, self.channels
         per_pillar = F.linear(means, w[:, c:], self.point_fc.bias)  # (P, 1)
-        per_point = F.relu(F.linear(x, w[:, :c]) + per_pillar[index.pillar]).squeeze(1)
+        per_point = F.relu(F.linear(x, w[:, :c]) + per_pillar[index.pillar])[:, 0]  # squeeze(1) exports an If
         return torch.sigmoid(self.pillar_fc(index.to_dense(per_point)))
 
 

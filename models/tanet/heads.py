@@ -41,7 +41,7 @@ class AnchorHead(nn.Module):
     def forward(self, x: Tensor) -> Dict[str, Tensor]:
         """``(B, C, H, W)`` -> dict of ``(B, A)``, ``(B, A, 7)``, ``(B, A, num_dir_bins)``."""
         return {
-            "cls": to_anchor_major(self.cls(x), 1).squeeze(2),
+            "cls": to_anchor_major(self.cls(x), 1)[..., 0],  # not squeeze(2): it exports as an ONNX If
             "box": to_anchor_major(self.box(x), self.BOX_CODE_SIZE),
             "dir": to_anchor_major(self.dir(x), self.num_dir_bins),
         }
