@@ -8,6 +8,13 @@
   mostly negative logits (N(-4, 2): ~2 % of the anchors above 0.5).
 * ``postprocess_3d_saturated_ms``: the same with N(0, 2) logits, half the anchors above the threshold, so the
   NMS runs on the full ``pre_nms_top_k`` (bounds the post-processing time).
+* The robot's LiDAR path per sweep, on the dense cloud and on a simulated OS1-64 sweep (``sim_*``, an indoor
+  scene with people, ``datasets.sim``): ``lidar_input_ms`` = the pipeline's ``clean_points`` + the detector's
+  :class:`runtime.voxelize.PillarBuffers` (clean, crop, voxelise, decorate, means: the graph inputs);
+  ``lidar_input_reference_ms`` = ``clean_points`` + :func:`runtime.detector3d.pillar_inputs` (the same result
+  with fresh arrays, the path before the buffers).
+* ``decode_nms_ms``: :func:`runtime.detector3d.decode_tanet_outputs` (coarse + fine decoding, direction, top-k,
+  rotated NMS) on both heads' outputs with the sparse logits; ``decode_nms_saturated_ms`` with the saturated ones.
 
 Grid, anchor and thresholds come from ``configs.schema.TANetPedConfig`` defaults; ``pre_nms_top_k``,
 ``max_detections`` and ``dir_offset`` are not in the schema yet and are set here (see ``_BENCH_ONLY``).
@@ -29,7 +36,9 @@ from _timing import median_ms as _median_ms  # noqa: E402
 from configs.schema import TANetPedConfig  # noqa: E402
 from runtime.anchors import AnchorSpec, make_anchors  # noqa: E402
 from runtime.postprocess3d import PostProcess3DParams, postprocess_3d  # noqa: E402
-from runtime.voxelize import PillarGrid, decorate, voxelize  # noqa: E402
+from runtime.detector3d import decode_tanet_outputs, pillar_inputs  # noqa: E402
+from runtime.points import clean_points  # noqa: E402
+from runtime.voxelize import PillarBuffers, PillarGrid, decorate, voxelize  # noqa: E402
 
 N_POINTS = 65_536  # OS1-64: 64 beams x 1024 columns
 #: Post-processing values without a home in the schema yet (bench-only until they get one).
@@ -46,6 +55,26 @@ def _head_outputs(rng: np.random.Generator, n: int, logit_mean: float) -> tuple[
     """Random (cls_logits (n,), box_deltas (n, 7), dir_logits (n, 2)) float32."""
     return (rng.normal(logit_mean, 2.0, n).astype(np.float32), rng.normal(0, 0.1, (n, 7)).astype(np.float32),
             rng.normal(0, 1, (n, 2)).astype(np.float32))
+
+
+def _two_heads(rng: np.random.Generator, n: int, logit_mean: float) -> dict[str, np.ndarray]:
+    """Batch-of-one TANet outputs: coarse ``box`` residuals and the fine head (``cls_fine``, ``box_fine``,
+    ``dir_fine``), as ``runtime.detector3d.decode_tanet_outputs`` takes them."""
+    cls, box, dirs = _head_outputs(rng, n, logit_mean)
+    return {"box": rng.normal(0, 0.1, (1, n, 7)).astype(np.float32), "cls_fine": cls[None],
+            "box_fine": box[None], "dir_fine": dirs[None]}
+
+
+def _sim_sweep() -> np.ndarray:
+    """One OS1-64 sweep of the simulator (first frame of a crowded indoor scene, no cameras)."""
+    import dataclasses
+
+    from datasets.sim.config import SimConfig
+    from datasets.sim.simulator import SequenceSimulator
+
+    cfg = SimConfig()
+    cfg.crowd = dataclasses.replace(cfg.crowd, count=(8.0, 12.0), hard_negative_ratio=0.0)
+    return next(iter(SequenceSimulator(cfg, seed=3, frames=1, camera_stride=0))).sample.points
 
 
 def main() -> None:
@@ -70,7 +99,20 @@ def main() -> None:
     post_ms = _median_ms(lambda: postprocess_3d(*sparse, anchors, params), args.repeats)
     post_sat_ms = _median_ms(lambda: postprocess_3d(*saturated, anchors, params), args.repeats)
     n_cand = int((sparse[0] >= 0).sum())  # sigmoid >= 0.5 <=> logit >= 0
+    lidar = {}
+    for name, pts in (("", cloud), ("sim_", _sim_sweep())):
+        buffers = PillarBuffers(grid)
+        lidar[f"{name}lidar_input_ms"] = round(_median_ms(lambda: buffers.build(clean_points(pts)[0]),
+                                                          args.repeats), 3)
+        lidar[f"{name}lidar_input_reference_ms"] = round(_median_ms(lambda: pillar_inputs(clean_points(pts)[0], grid),
+                                                                    args.repeats), 3)
+        lidar[f"{name}points"] = len(pts)
+        lidar[f"{name}pillars"] = len(buffers.build(pts)["coords"])
+    heads = {s: _two_heads(rng, len(anchors), m) for s, m in (("sparse", -4.0), ("saturated", 0.0))}
+    dec_ms = _median_ms(lambda: decode_tanet_outputs(heads["sparse"], anchors, params), args.repeats)
+    dec_sat_ms = _median_ms(lambda: decode_tanet_outputs(heads["saturated"], anchors, params), args.repeats)
     print(json.dumps({
+        **lidar, "decode_nms_ms": round(dec_ms, 3), "decode_nms_saturated_ms": round(dec_sat_ms, 3),
         "voxelize_decorate_ms": round(vox_ms, 3),
         "voxelize_ms": round(vox_only_ms, 3), "decorate_ms": round(dec_only_ms, 3),
         "postprocess_3d_ms": round(post_ms, 3),

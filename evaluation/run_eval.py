@@ -46,7 +46,7 @@ from runtime.onnx_meta import variant_path
 from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_rows, lidar_only_fusion, replay,
                                  tracks_to_lidar)
 
-__all__ = ["FrameResult", "SequenceResult", "EvalInputError", "load_sequences", "load_pipeline_parts",
+__all__ = ["FrameResult", "SequenceResult", "EvalInputError", "load_sequences", "load_pipeline_parts", "ground_truth_3d",
            "run_sequences", "compute_metrics", "ablation_metrics", "run_eval", "THESIS", "MODULES"]
 
 log = logging.getLogger(__name__)
@@ -240,7 +240,7 @@ def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_flo
     return cfg, det3d, det2d
 
 
-def _ground_truth(sample: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ground_truth_3d(sample: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(boxes, ignore, ids)``: non-pedestrian classes are ignore boxes; ids unique per frame (unknown -> negative)."""
     b = sample.boxes
     boxes = np.asarray(b.boxes, np.float64).reshape(-1, 7)
@@ -321,7 +321,7 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
                         if id(im) in ids:
                             det2d_out[ids[id(im)]] = (np.asarray(b, np.float64).reshape(-1, 4),
                                                       np.asarray(s, np.float64).reshape(-1))
-                gb, gi, gid = _ground_truth(sample)
+                gb, gi, gid = ground_truth_3d(sample)
                 gt2d = {k: _gt2d(c) for k, c in enumerate(sample.cameras) if cam and c.image is not None}
                 conv = last.conversion
                 lat = dict(last.latency_ms)

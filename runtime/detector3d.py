@@ -5,7 +5,9 @@ The split (what ``export.py`` puts in the graph and what stays in numpy):
 1. numpy (this module): :func:`runtime.points.clean_points` (NaN/inf and all-zero returns dropped), the crop to
    ``point_cloud_range`` (half-open, as training's ``datasets.augment.filter_range``), deterministic
    :func:`runtime.voxelize.voxelize`, :func:`runtime.voxelize.decorate`, :func:`runtime.voxelize.pillar_means`:
-   exactly the validation path of training (``training.tanet_task.TANetEvalSet``).
+   exactly the validation path of training (``training.tanet_task.TANetEvalSet``); :func:`pillar_inputs` is that
+   path as written, :class:`runtime.voxelize.PillarBuffers` the detector's fast equivalent (reused buffers,
+   bit-identical outputs).
 2. ONNX graph: pillar encoder (stacked triple attention), scatter, backbone, PSA and both heads; inputs
    ``features (P, T, 10) float32, mask (P, T) bool, means (P, 3) float32, coords (P, 3) int64 (0, iy, ix)``
    with a dynamic pillar count ``P``; outputs :data:`OUTPUT_NAMES` for a batch of one.
@@ -18,6 +20,7 @@ All parameters come from the model's metadata (:class:`runtime.onnx_meta.TANetMe
 from __future__ import annotations
 
 import logging
+import threading
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -28,8 +31,8 @@ from .box_coding import decode_boxes
 from .boxes import BOX_DIM
 from .onnx_meta import KIND_TANET, ModelFileError, TANetMeta, open_session
 from .points import clean_points
-from .postprocess3d import PostProcess3DParams, postprocess_3d
-from .voxelize import PillarGrid, decorate, pillar_means, voxelize
+from .postprocess3d import PostProcess3DParams, postprocess_candidates
+from .voxelize import PillarBuffers, PillarGrid, decorate, pillar_means, voxelize
 
 __all__ = ["OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range", "decode_tanet_outputs"]
 
@@ -85,9 +88,20 @@ def decode_tanet_outputs(outputs: Mapping[str, np.ndarray], anchors: np.ndarray,
     Returns:
         ``boxes (K, 7) float32`` (LiDAR frame, centre z, yaw in [-pi, pi)) and ``scores (K,) float32``.
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        coarse = decode_boxes(outputs["box"][0], anchors)
-    return postprocess_3d(outputs["cls_fine"][0], outputs["box_fine"][0], outputs["dir_fine"][0], coarse, params)
+    box = np.asarray(outputs["box"][0], dtype=np.float32).reshape(-1, BOX_DIM)
+    anchors = np.asarray(anchors, dtype=np.float32).reshape(-1, BOX_DIM)
+    logits = np.asarray(outputs["cls_fine"][0], dtype=np.float32).reshape(-1)
+    fine = np.asarray(outputs["box_fine"][0], dtype=np.float32).reshape(-1, BOX_DIM)
+    dirs = np.asarray(outputs["dir_fine"][0], dtype=np.float32).reshape(-1, params.num_dir_bins)
+    if not (len(box) == len(anchors) == len(logits) == len(fine) == len(dirs)):
+        raise ValueError(f"decode_tanet_outputs: {len(anchors)} anchors but outputs of {len(box)}, {len(logits)}, "
+                         f"{len(fine)}, {len(dirs)} anchors")
+
+    def coarse(idx: np.ndarray) -> np.ndarray:  # the coarse boxes are the fine stage's anchors: decode only these
+        with np.errstate(over="ignore", invalid="ignore"):
+            return decode_boxes(box[idx], anchors[idx])
+
+    return postprocess_candidates(logits, fine, dirs, coarse, params)
 
 
 class Detector3D:
@@ -101,6 +115,8 @@ class Detector3D:
     def __init__(self, session: Any, meta: TANetMeta, path: str = "<model>") -> None:
         self.session, self.meta, self.path = session, meta, str(path)
         self.grid: PillarGrid = meta.grid
+        self._buffers = PillarBuffers(meta.grid)  # reused input buffers; the lock makes calls one at a time
+        self._lock = threading.Lock()
         self.params: PostProcess3DParams = meta.postprocess
         self.anchors = make_anchors(meta.grid, meta.anchor_spec, stride=meta.anchor_stride).reshape(-1, BOX_DIM)
         if tuple(meta.input_names) != INPUT_NAMES or not set(OUTPUT_NAMES) <= set(meta.output_names):
@@ -130,10 +146,14 @@ class Detector3D:
 
     def raw(self, points: np.ndarray) -> dict[str, np.ndarray] | None:
         """The graph's raw outputs (name -> array) for one cloud, or ``None`` when it has no pillar."""
-        inputs = pillar_inputs(points, self.grid, source=self.path)
-        if inputs is None:
-            return None
-        outs = self.session.run(list(OUTPUT_NAMES), inputs)
+        with self._lock:
+            try:
+                inputs = self._buffers.build(points)
+            except ValueError as exc:
+                raise ValueError(f"{self.path}: {exc}") from None
+            if inputs is None:
+                return None
+            outs = self.session.run(list(OUTPUT_NAMES), inputs)
         return dict(zip(OUTPUT_NAMES, outs))
 
     def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

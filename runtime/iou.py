@@ -17,6 +17,7 @@ from .boxes import as_boxes, bev_corners
 __all__ = [
     "bev_intersection_area",
     "iou_bev",
+    "pair_iou_bev",
     "intersection_volume",
     "iou_3d",
     "giou_3d",
@@ -138,6 +139,20 @@ def bev_intersection_area(boxes_a: np.ndarray, boxes_b: np.ndarray, chunk: int =
         i, j = ii[k : k + chunk], jj[k : k + chunk]
         out[i, j] = _pairwise_bev_area(a[i], b[j])
     return out
+
+
+def pair_iou_bev(a: np.ndarray, b: np.ndarray, chunk: int = 20_000) -> np.ndarray:
+    """Rotated BEV IoU of aligned pairs ``a[k]``, ``b[k]`` ``(P, 7)`` -> ``(P,)``: element ``k`` is
+    ``iou_bev(a, b)[k, k]`` (the same tests and arithmetic, pair by pair; equal to the last bit or so, since the
+    clipped polygons' padding, and with it the shoelace sum's order, depends on the batch)."""
+    inter = np.zeros(len(a))
+    if len(a):
+        touching = np.flatnonzero(~_bev_separated_pairs(a, b))
+        for k in range(0, len(touching), chunk):
+            t = touching[k:k + chunk]
+            inter[t] = _pairwise_bev_area(a[t], b[t])
+    union = a[:, 3] * a[:, 4] + b[:, 3] * b[:, 4] - inter
+    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
 
 
 def iou_bev(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:

@@ -10,14 +10,12 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .boxes import as_boxes
-from .iou import iou_bev
+from .iou import pair_iou_bev
 
-__all__ = ["MATRIX_MAX", "nms_bev", "nms_2d", "iou_2d_xyxy"]
-
-#: :func:`nms_bev` builds the full IoU matrix up to this many candidates (128 MiB), row by row beyond.
-MATRIX_MAX = 4096
+__all__ = ["nms_bev", "nms_2d", "iou_2d_xyxy"]
 
 
 def _sorted_order(scores: np.ndarray, n: int, iou_threshold: float, max_output: int | None) -> np.ndarray:
@@ -56,6 +54,10 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
             max_output: int | None = None) -> np.ndarray:
     """Rotated bird's-eye-view NMS.
 
+    Only pairs whose bounding circles meet can overlap, so those are found first (a k-d tree on the centres) and
+    the rotated IoU (:func:`runtime.iou.pair_iou_bev`: :func:`runtime.iou.iou_bev`'s arithmetic, pair by pair) is
+    computed for them alone; the greedy pass then walks each kept box's overlapping later candidates.
+
     Args:
         boxes: ``(N, 7)`` boxes (convention of :mod:`runtime.boxes`); only x, y, l, w, yaw matter.
         scores: ``(N,)`` finite scores.
@@ -71,13 +73,42 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
     if limit == 0:
         return np.zeros(0, dtype=np.int64)
     ordered = b[order]
-    if len(b) <= MATRIX_MAX:
-        iou = iou_bev(ordered, ordered)  # one N x N matrix (far pairs are culled inside iou_bev)
-        row: Callable[[int], np.ndarray] = iou.__getitem__
-    else:  # bounded memory for huge inputs: the same pairwise IoU, one kept box at a time
-        def row(i: int) -> np.ndarray:
-            return iou_bev(ordered[i:i + 1], ordered)[0]
-    return order[_greedy(row, len(b), iou_threshold, limit)]
+    i, j = _overlapping_pairs(ordered)
+    iou = pair_iou_bev(ordered[i], ordered[j])
+    hit = iou > iou_threshold
+    i, j = i[hit], j[hit]  # i < j: candidate j is suppressed if candidate i is kept
+    starts = np.searchsorted(i, np.arange(len(b) + 1))
+    alive = np.ones(len(b), dtype=bool)
+    kept: list[int] = []
+    k = 0
+    while k < len(b) and len(kept) < limit:
+        if alive[k]:
+            kept.append(k)
+            alive[j[starts[k]:starts[k + 1]]] = False
+        k += 1
+    return order[np.asarray(kept, dtype=np.int64)]
+
+
+def _overlapping_pairs(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(i, j)`` int64, ``i < j``, sorted by ``i`` then ``j``: the pairs of ``boxes`` whose bounding circles meet
+    (``dist^2 <= (r_i + r_j + 1e-6)^2``, :func:`runtime.iou.bev_intersection_area`'s test)."""
+    n = len(boxes)
+    if n < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    r = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
+    if n <= 64:  # the full matrix is cheaper than a tree
+        i, j = np.nonzero(np.triu(np.ones((n, n), dtype=bool), 1))
+    else:
+        xy = boxes[:, :2]
+        if not np.all(np.isfinite(xy)):
+            raise ValueError("nms_bev: non-finite box centres")
+        pairs = cKDTree(xy).query_pairs(2.0 * float(r.max()) + 1e-3, output_type="ndarray").astype(np.int64)
+        i, j = pairs.min(axis=1), pairs.max(axis=1)
+    d2 = (boxes[i, 0] - boxes[j, 0]) ** 2 + (boxes[i, 1] - boxes[j, 1]) ** 2
+    near = d2 <= (r[i] + r[j] + 1e-6) ** 2
+    i, j = i[near], j[near]
+    srt = np.lexsort((j, i))
+    return i[srt], j[srt]
 
 
 def iou_2d_xyxy(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -26,17 +26,20 @@ class PointDropCounts:
 def clean_points(points: np.ndarray, source: str = "<points>") -> tuple[np.ndarray, PointDropCounts]:
     """Drop NaN/inf rows and all-zero "no return" rows (x = y = z = 0) from an ``(N, C>=3)`` cloud.
 
-    Returns the kept points (float32, same columns) and the counts of what was dropped; a non-empty drop is
-    logged at DEBUG level with ``source``. Raises ``ValueError`` naming ``source`` on a wrong shape.
+    Returns the kept points (float32, same columns; the input array itself when it is float32 and nothing is
+    dropped) and the counts of what was dropped; a non-empty drop is logged at DEBUG level with ``source``. Raises ``ValueError`` naming ``source`` on a wrong shape.
     """
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] < 3:
         raise ValueError(f"{source}: expected an (N, C>=3) point array, got shape {pts.shape}")
     pts = pts.astype(np.float32, copy=False)
-    finite = np.all(np.isfinite(pts), axis=1)
-    zero = finite & np.all(pts[:, :3] == 0.0, axis=1)
-    keep = finite & ~zero
-    counts = PointDropCounts(non_finite=int((~finite).sum()), zero_return=int(zero.sum()))
-    if counts.total:
-        log.debug("%s: dropped %d non-finite and %d zero-return points", source, counts.non_finite, counts.zero_return)
-    return pts[keep], counts
+    finite = np.isfinite(pts[:, 0])  # column by column: 1-D passes are far cheaper than (N, C) axis reductions
+    for k in range(1, pts.shape[1]):
+        finite &= np.isfinite(pts[:, k])
+    zero = (pts[:, 0] == 0.0) & (pts[:, 1] == 0.0) & (pts[:, 2] == 0.0) & finite
+    n_bad, n_zero = len(pts) - int(np.count_nonzero(finite)), int(np.count_nonzero(zero))
+    counts = PointDropCounts(non_finite=n_bad, zero_return=n_zero)
+    if not counts.total:
+        return pts, counts  # nothing to drop: no copy
+    log.debug("%s: dropped %d non-finite and %d zero-return points", source, counts.non_finite, counts.zero_return)
+    return pts[finite & ~zero], counts

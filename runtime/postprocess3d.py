@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from scipy.special import expit
@@ -19,7 +19,7 @@ from .boxes import BOX_DIM
 from .nms import nms_bev
 from .voxelize import _fields_from_dict, _to_jsonable
 
-__all__ = ["PostProcess3DParams", "postprocess_3d"]
+__all__ = ["PostProcess3DParams", "postprocess_3d", "postprocess_candidates"]
 
 
 @dataclass(frozen=True)
@@ -115,11 +115,20 @@ def postprocess_3d(cls_logits: np.ndarray, box_deltas: np.ndarray, dir_logits: n
     """
     logits, deltas, dirs, anchors_flat = _flat_inputs(cls_logits, box_deltas, dir_logits, anchors,
                                                       params.num_dir_bins)
+    return postprocess_candidates(logits, deltas, dirs, lambda cand: anchors_flat[cand], params)
+
+
+def postprocess_candidates(logits: np.ndarray, deltas: np.ndarray, dirs: np.ndarray | None,
+                           anchors_of: Callable[[np.ndarray], np.ndarray], params: PostProcess3DParams
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`postprocess_3d` on flat inputs ``(A,)``, ``(A, 7)``, ``(A, bins)`` whose anchors are only needed at
+    the candidates: ``anchors_of(idx)`` gives the ``(len(idx), 7)`` anchors of those anchor indices (so anchors
+    that are themselves decoded boxes, TANet's coarse stage, are decoded for the candidates alone)."""
     scores = expit(logits.astype(np.float64))
     cand = _top_candidates(scores, params.score_threshold, params.pre_nms_top_k)
     if len(cand) == 0 or params.max_detections == 0:
         return np.zeros((0, BOX_DIM), np.float32), np.zeros(0, np.float32)
-    boxes = decode_boxes(deltas[cand], anchors_flat[cand])
+    boxes = decode_boxes(deltas[cand], anchors_of(cand))
     finite = np.all(np.isfinite(boxes), axis=1)  # a diverged head must not poison the NMS
     cand, boxes = cand[finite], boxes[finite]
     if dirs is not None:

@@ -23,7 +23,7 @@ from typing import Any, Mapping, TypeVar
 import numpy as np
 
 __all__ = [
-    "EDGE_TOL", "DECORATED_FEATURES", "PillarGrid", "Pillars", "voxelize", "decorate", "pillar_means",
+    "EDGE_TOL", "DECORATED_FEATURES", "PillarGrid", "Pillars", "PillarBuffers", "voxelize", "decorate", "pillar_means",
     "point_mask", "pillar_centres",
 ]
 
@@ -286,12 +286,118 @@ def decorate(pillars: Pillars, grid: PillarGrid) -> tuple[np.ndarray, np.ndarray
     mask = point_mask(pillars)
     feats = np.zeros((P, T, DECORATED_FEATURES), dtype=np.float32)
     p, t = _real_slots(pillars)  # only the real points are written: cheaper than masking all P x T slots
-    real = pillars.points[p, t]  # (n_real, 4)
-    xyz = real[:, :3].astype(np.float64)
-    rows = np.empty((len(p), DECORATED_FEATURES), dtype=np.float32)
-    rows[:, 0:4] = real
-    rows[:, 4:7] = xyz - _means64(pillars, p, xyz)[p]
-    rows[:, 7:10] = xyz - pillar_centres(pillars, grid)[p]
-    feats[p, t] = rows
+    feats[p, t] = _decorated_rows(pillars.points[p, t], p, pillars, grid)[0]
     return feats, mask
 
+
+def _decorated_rows(real: np.ndarray, p: np.ndarray, pillars: Pillars, grid: PillarGrid
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The :func:`decorate` rows ``(n_real, 10)`` float32 of the real points ``real`` ``(n_real, 4)`` (pillar-major,
+    pillar index ``p``) and the pillar means ``(P, 3)`` float64 (:func:`pillar_means` before its cast)."""
+    P = len(pillars.num_points)
+    n = np.maximum(pillars.num_points, 1).astype(np.float64)
+    centres = pillar_centres(pillars, grid)
+    means = np.empty((P, 3))
+    rows = np.empty((len(p), DECORATED_FEATURES), dtype=np.float32)
+    rows[:, 0:4] = real
+    for k in range(3):  # column by column (the same float64 arithmetic as on (n_real, 3) arrays, less memory)
+        x = real[:, k].astype(np.float64)
+        means[:, k] = np.bincount(p, weights=x, minlength=P) / n
+        rows[:, 4 + k] = x - means[p, k]
+        rows[:, 7 + k] = x - centres[p, k]
+    return rows, means
+
+
+class PillarBuffers:
+    """The TANet-ped graph inputs of one cloud, built in reused buffers (the robot's fast path).
+
+    :meth:`build` gives exactly what ``runtime.detector3d.pillar_inputs`` gives (clean, crop, deterministic
+    voxelisation, decoration, pillar means; a test checks bit equality) but writes only the real points into
+    persistent ``(max_pillars, T, 10)`` / ``(max_pillars, T)`` zero buffers and clears them again on the next call,
+    instead of allocating and zeroing ``P x T x 10`` floats each sweep. The arrays returned are views into the
+    buffers, valid until the next :meth:`build`; one instance per detector, not shared between threads.
+    """
+
+    def __init__(self, grid: PillarGrid) -> None:
+        self.grid = grid
+        shape = (grid.max_pillars, grid.max_points_per_pillar)
+        self.features = np.zeros(shape + (DECORATED_FEATURES,), np.float32)
+        self.mask = np.zeros(shape, bool)
+        self._written = np.zeros(0, np.int64)  # flat (pillar * T + slot) indices written by the last build
+
+    def build(self, points: np.ndarray) -> dict[str, np.ndarray] | None:
+        """``{"features" (P, T, 10) float32, "mask" (P, T) bool, "means" (P, 3) float32, "coords" (P, 3) int64}``
+        of ``points`` ``(N, >=4)`` (x, y, z, intensity, LiDAR frame, m), or ``None`` when no point lands in a pillar.
+
+        Rows with a NaN / inf in the first four columns or x = y = z = 0 are dropped, then the points outside
+        ``point_cloud_range`` (half-open) or its cells (:func:`voxelize`'s edge rule).
+        """
+        T = self.grid.max_points_per_pillar
+        flat_features = self.features.reshape(-1, DECORATED_FEATURES)  # views: one flat index per slot
+        flat_mask = self.mask.reshape(-1)
+        flat_features[self._written] = 0.0
+        flat_mask[self._written] = False
+        self._written = self._written[:0]
+        pillars, real = _grouped(points, self.grid)
+        if pillars is None:
+            return None
+        p, t = _real_slots(pillars)
+        rows, means = _decorated_rows(real, p, pillars, self.grid)
+        slots = p * T + t
+        flat_features[slots] = rows
+        flat_mask[slots] = True
+        self._written = slots
+        P = len(pillars)
+        coords = np.zeros((P, 3), dtype=np.int64)
+        coords[:, 1:] = pillars.coords
+        return {"features": self.features[:P], "mask": self.mask[:P], "means": means.astype(np.float32),
+                "coords": coords}
+
+
+def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.ndarray]:
+    """The pillars of ``points`` after cleaning and cropping (as ``pillar_inputs``), without their padded point
+    array (``Pillars.points`` is left empty), and the real points ``(n_real, 4)`` pillar-major.
+
+    Column-wise passes only (1-D numpy ops are several times faster than ``(N, 4)`` axis reductions), the crop and
+    the cell test share one float64 copy of each coordinate, and the points are gathered once at the end.
+    """
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] < 4:
+        if pts.size == 0:
+            return None, np.zeros((0, 4), np.float32)
+        raise ValueError(f"expected an (N, 4) x, y, z, intensity point array (more columns: ignored), got shape "
+                         f"{pts.shape}")
+    pts = pts[:, :4].astype(np.float32, copy=False)
+    keep = np.isfinite(pts[:, 3])
+    nonzero = np.zeros(len(pts), dtype=bool)
+    pcr, vs = grid.point_cloud_range, grid.voxel_size
+    cells = []
+    for k, n in enumerate((grid.nx, grid.ny, 1)):
+        col = pts[:, k]
+        nonzero |= col != 0.0
+        c = col.astype(np.float64)
+        i = np.floor((c - pcr[k]) / vs[k] + EDGE_TOL)  # _cell_indices' rule
+        # crop_to_range (min <= c < max) and the cell test (0 <= i < n) together: c >= min gives i >= 0, and
+        # i < n gives c < max; NaN and -inf fail the first test, +inf the second (clean_points' non-finite rows)
+        keep &= (c >= pcr[k]) & (i < n)
+        cells.append(i)
+    keep &= nonzero  # clean_points' zero returns
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        return None, np.zeros((0, 4), np.float32)
+    T = grid.max_points_per_pillar
+    ids = cells[1][idx].astype(np.int64) * grid.nx + cells[0][idx].astype(np.int64)
+    key = ids.astype(np.uint16) if grid.nx * grid.ny <= np.iinfo(np.uint16).max + 1 else ids
+    perm = np.argsort(key, kind="stable")
+    sorted_ids = ids[perm]
+    starts = np.flatnonzero(np.r_[True, sorted_ids[1:] != sorted_ids[:-1]])
+    counts = np.diff(np.r_[starts, len(sorted_ids)])
+    groups = np.argsort(perm[starts])[_select_pillars(len(starts), grid.max_pillars, None)]
+    num = np.minimum(counts[groups], T)
+    off = np.cumsum(num) - num
+    in_sorted = np.repeat(starts[groups] - off, num) + np.arange(int(num.sum()))
+    cell = sorted_ids[starts[groups]]
+    coords = np.stack([cell // grid.nx, cell % grid.nx], axis=1).astype(np.int32)
+    pillars = Pillars(points=np.zeros((len(groups), T, 0), np.float32), coords=coords,
+                      num_points=num.astype(np.int32))
+    return pillars, pts[idx[perm[in_sorted]]]

@@ -392,3 +392,100 @@ def test_onnx_mish_is_mish() -> None:
     inp = torch.randn(1, 8, 16, 16)
     with torch.no_grad():
         assert torch.allclose(friendly(inp), stage(inp), atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------- INT8 / FP16 variants
+
+
+@pytest.fixture(scope="module")
+def quantized(exported: Dict[str, Any]) -> Dict[str, Any]:
+    """``export.py export.quantize=int8+fp16`` on the same checkpoints, into its own folder."""
+    out = exported["tmp"] / "export_q"
+    cmd = [sys.executable, str(REPO / "export.py"), f"work_dir={exported['work']}",
+           f"data_root={exported['tmp'] / 'data'}", "export.parity_samples=1", "export.quantize=int8+fp16",
+           "export.int8.calibration_frames=4", f"export.out_dir={out}",
+           f"runtime.lidar_score_threshold={exported['thr3']:.9f}",
+           f"runtime.camera_score_threshold={exported['thr2']:.9f}"]
+    res = subprocess.run(cmd, cwd=exported["tmp"], env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-6000:]
+    return {"out": out, "log": res.stdout, "cmd": cmd}
+
+
+def test_quantized_variants_carry_the_metadata_and_a_report(quantized: Dict[str, Any]) -> None:
+    import onnx
+
+    from deploy.quantize import PRECISION_KEY
+    from runtime.onnx_meta import PREFIX, read_metadata
+
+    out = quantized["out"]
+    for name in ("tanet_ped", "yolo_person"):
+        fp32 = {k: v for k, v in read_metadata(out / f"{name}.onnx").items() if k.startswith(PREFIX)}
+        for v in ("int8", "fp16"):
+            path = out / f"{name}.{v}.onnx"
+            meta = {k: x for k, x in read_metadata(path).items() if k.startswith(PREFIX)}
+            precision = json.loads(meta.pop(PRECISION_KEY))
+            assert meta == fp32 and precision["variant"] == v, (name, v)
+        model = onnx.load(str(out / f"{name}.int8.onnx"))
+        ops = {n.op_type for n in model.graph.node}
+        assert {"QuantizeLinear", "DequantizeLinear"} <= ops and "If" not in ops
+        assert any(t.data_type == onnx.TensorProto.INT8 and len(t.dims) == 4 for t in model.graph.initializer)
+    report = json.loads((out / "quantize_report.json").read_text())
+    assert report["variants"] == ["int8", "fp16"]
+    for name, keys in (("tanet_ped", ("ap3d@0.25/roi10", "ap3d@0.50/roi10", "ms_per_sweep")),
+                       ("yolo_person", ("AP50", "ms_batch1", "ms_batch5"))):
+        assert set(report["accuracy"][name]) == {"fp32", "int8", "fp16"}
+        for v, figs in report["accuracy"][name].items():
+            assert all(k in figs for k in keys), (name, v, figs)
+            assert figs["ms_per_sweep" if name == "tanet_ped" else "ms_batch1"] > 0
+    assert report["models"]["tanet_ped"]["int8"]["calibration_samples"] >= 1
+
+
+def test_int8_detectors_follow_the_fp32_ones(exported: Dict[str, Any], quantized: Dict[str, Any]) -> None:
+    """Random weights quantise worse than trained ones, so only a coarse agreement is asserted here; the accuracy
+    on trained models is what quantize_report.json measures."""
+    from runtime.detector2d import Detector2D
+    from runtime.detector3d import Detector3D
+
+    out = quantized["out"]
+    d32, d8 = (Detector3D.from_onnx(out / f, intra_op_threads=1) for f in ("tanet_ped.onnx", "tanet_ped.int8.onnx"))
+    for cloud in exported["clouds"]:
+        a, b = d32.raw(cloud)["cls_fine"].ravel(), d8.raw(cloud)["cls_fine"].ravel()
+        assert np.corrcoef(a, b)[0, 1] > 0.9
+    y32, y8 = (Detector2D.from_onnx(out / f, intra_op_threads=1) for f in ("yolo_person.onnx", "yolo_person.int8.onnx"))
+    from runtime.yolo_post import preprocess_batch
+
+    batch, _ = preprocess_batch(exported["images"][:2], y32.input_size)
+    for a, b in zip(y32.raw(batch), y8.raw(batch)):
+        assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.9
+
+
+def test_pipeline_and_eval_pick_the_variant(exported: Dict[str, Any], quantized: Dict[str, Any]) -> None:
+    from evaluation.run_eval import EvalInputError, load_pipeline_parts
+    from runtime.pipeline import Frame, Pipeline
+
+    out = quantized["out"]
+    pipe = Pipeline.from_export(out, variant="int8", overrides={"pipeline": {"camera_mode": "async"}})
+    with pipe:
+        assert pipe.det3d.path.endswith("tanet_ped.int8.onnx") and pipe.det2d.path.endswith("yolo_person.int8.onnx")
+        assert pipe.params.camera_mode == "async"
+        pipe.step(Frame(timestamp=0.0, points=exported["clouds"][0]))
+    cfg = json.loads((out / "runtime.json").read_text())
+    cfg["onnx"]["variant_lidar"] = "fp16"
+    (out / "runtime.json").write_text(json.dumps(cfg))
+    with Pipeline.from_export(out, enable_camera=False) as p:
+        assert p.det3d.path.endswith("tanet_ped.fp16.onnx")
+    _, d3, d2 = load_pipeline_parts(out, variant="int8")
+    assert d3.path.endswith("tanet_ped.int8.onnx") and d2.path.endswith("yolo_person.int8.onnx")
+    with pytest.raises(EvalInputError, match="export.quantize=int8"):
+        load_pipeline_parts(exported["out"], variant="int8")  # the plain export has no INT8 files
+
+
+def test_reexport_without_quantize_removes_stale_variants(quantized: Dict[str, Any]) -> None:
+    out = quantized["out"]
+    cmd = [c for c in quantized["cmd"] if not c.startswith("export.quantize=")] + ["export.parity_samples=0"]
+    res = subprocess.run(cmd, cwd=out.parent, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-4000:]
+    assert not list(out.glob("*.int8.onnx")) and not list(out.glob("*.fp16.onnx")) and "removed" in res.stdout
+    assert not (out / "quantize_report.json").exists() or "variants" in (out / "quantize_report.json").read_text()

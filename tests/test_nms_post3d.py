@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-import runtime.nms as nms_module
 from runtime.anchors import AnchorSpec, make_anchors
 from runtime.box_coding import decode_boxes
-from runtime.iou import iou_bev
+from runtime.iou import iou_bev, pair_iou_bev
 from runtime.nms import iou_2d_xyxy, nms_2d, nms_bev
 from runtime.postprocess3d import PostProcess3DParams, postprocess_3d
 from runtime.voxelize import PillarGrid
@@ -73,12 +72,31 @@ def test_nms_bev_matches_naive(seed: int, thr: float) -> None:
         np.testing.assert_array_equal(nms_bev(boxes, scores, thr, max_output=m), expected[:m])
 
 
-def test_nms_bev_row_path_equals_matrix_path(monkeypatch: pytest.MonkeyPatch) -> None:
-    rng = np.random.default_rng(9)
-    boxes, scores = _clustered_boxes(rng, 60), rng.uniform(0, 1, 60)
-    full = nms_bev(boxes, scores, 0.3)
-    monkeypatch.setattr(nms_module, "MATRIX_MAX", 10)
-    np.testing.assert_array_equal(nms_bev(boxes, scores, 0.3), full)
+def _matrix_greedy_nms(boxes: np.ndarray, scores: np.ndarray, thr: float, limit: int) -> np.ndarray:
+    """The previous nms_bev: the full score-ordered iou_bev matrix, each kept box kills the rows it overlaps."""
+    order = np.argsort(-scores, kind="stable")
+    iou = iou_bev(boxes[order], boxes[order])
+    alive, kept = np.ones(len(boxes), bool), []
+    for k in range(len(boxes)):
+        if alive[k] and len(kept) < limit:
+            kept.append(k)
+            alive &= ~(iou[k] > thr)
+    return order[np.asarray(kept, dtype=np.int64)]
+
+
+@pytest.mark.parametrize("n", [5, 60, 65, 300, 1000])
+def test_nms_bev_sparse_pairs_equal_the_full_matrix(n: int) -> None:
+    rng = np.random.default_rng(n)
+    boxes, scores = _clustered_boxes(rng, n), rng.uniform(0, 1, n)
+    boxes[: n // 4, :2] = rng.uniform(-15, 15, (n // 4, 2))  # spread some far apart (the tree path culls them)
+    scores[: n // 5] = scores[n // 5: 2 * (n // 5)]  # exact ties
+    for thr in (0.0, 0.3, 0.5):
+        for limit in (n, 100):
+            np.testing.assert_array_equal(nms_bev(boxes, scores, thr, max_output=limit),
+                                          _matrix_greedy_nms(boxes, scores, thr, limit))
+    a, b = boxes[: n - 1], boxes[1:]
+    # equal up to the last bit: the clipped polygons' zero padding (and so the shoelace sum) depends on the batch
+    np.testing.assert_allclose(pair_iou_bev(a, b), np.diag(iou_bev(a, b)), rtol=1e-12, atol=1e-15)
 
 
 def test_nms_bev_identical_boxes_and_empty() -> None:

@@ -261,3 +261,43 @@ def test_grid_validation(kwargs: dict, match: str) -> None:
                 max_points_per_pillar=100, max_pillars=12000)
     with pytest.raises(ValueError, match=match):
         PillarGrid(**{**base, **kwargs})
+
+
+# ----------------------------------------------------------------------------------- PillarBuffers (fast path)
+
+
+def _clouds_for_buffers() -> list[np.ndarray]:
+    """Clouds that exercise every rule: NaN / inf / zero returns, points on and just off the range edges, pillars
+    over T points, more pillars than max_pillars, an empty and an out-of-range cloud."""
+    rng = np.random.default_rng(7)
+    dense = np.column_stack([rng.uniform(-12, 12, (65536, 2)), rng.uniform(-1, 3, 65536),
+                             rng.uniform(0, 1, 65536)]).astype(np.float32)
+    dense[::97] = np.nan
+    dense[1::89, 3] = np.inf
+    dense[2::83, :3] = 0.0
+    edges = np.array([[-10.0, -10.0, -0.6, 0.5], [10.0, 0.0, 0.0, 0.1], [9.9999995, 0.0, 0.0, 0.2],
+                      [0.0, -9.8, 2.3999999, 0.3], [-9.8000001, 1.0, 0.0, 0.4]], np.float32)
+    crowd = np.tile(np.array([[1.05, 2.05, 0.5, 0.5]], np.float32), (300, 1)) + rng.normal(0, 0.01, (300, 4)).astype(
+        np.float32)
+    far = np.array([[50.0, 0.0, 0.0, 0.1]], np.float32)
+    return [dense, np.concatenate([edges, crowd]), np.zeros((0, 4), np.float32), far, dense[:5000].astype(np.float64),
+            np.column_stack([dense[:3000], np.ones(3000, np.float32)])]
+
+
+@pytest.mark.parametrize("max_pillars", [12000, 700])
+def test_pillar_buffers_equal_pillar_inputs_bit_for_bit(max_pillars: int) -> None:
+    from runtime.detector3d import pillar_inputs
+    from runtime.voxelize import PillarBuffers
+
+    grid = PillarGrid(GRID.voxel_size, GRID.point_cloud_range, GRID.max_points_per_pillar, max_pillars)
+    buffers = PillarBuffers(grid)
+    clouds = _clouds_for_buffers()
+    for cloud in clouds + clouds[::-1]:  # big then small: the buffers must be cleared between calls
+        ref, fast = pillar_inputs(cloud, grid), buffers.build(cloud)
+        assert (ref is None) == (fast is None)
+        if ref is None:
+            continue
+        for k in ("features", "mask", "means", "coords"):
+            assert fast[k].dtype == ref[k].dtype and fast[k].shape == ref[k].shape, k
+            assert np.array_equal(fast[k], ref[k]), k
+        assert int(buffers.mask.sum()) == int(ref["mask"].sum())  # nothing left over from an earlier cloud
