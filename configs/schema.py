@@ -1063,12 +1063,14 @@ class Int8Config:
     calibration: str = "minmax"
     #: Val LiDAR sweeps (TANet-ped) and val camera images (YOLO) the activations are calibrated on.
     calibration_frames: int = 64
-    #: Operator types quantised; the others (attention products, activations, resizes) stay FP32.
-    op_types: List[str] = field(default_factory=lambda: ["Conv", "ConvTranspose", "MatMul", "Gemm"])
+    #: Operator types quantised; the others (attention products, activations, resizes, transposed convs) stay
+    #: FP32. Conv only: with ConvTranspose / MatMul / Gemm in INT8 as well the narrow TANet-ped ran slower still.
+    op_types: List[str] = field(default_factory=lambda: ["Conv"])
     #: Per-output-channel weight scales (else one per tensor).
     per_channel: bool = True
-    #: TANet-ped nodes kept FP32: node-name prefixes (e.g. ``/pfn/``); the layers that lose too much accuracy.
-    tanet_fp32_nodes: List[str] = field(default_factory=list)
+    #: TANet-ped nodes kept FP32 (node-name prefixes): the pillar feature net, whose inputs mix +-10 m coordinates
+    #: with centimetre offsets in one tensor (one INT8 scale cannot hold both).
+    tanet_fp32_nodes: List[str] = field(default_factory=lambda: ["/model/pillar_net/"])
     #: YOLO nodes kept FP32 (node-name prefixes).
     yolo_fp32_nodes: List[str] = field(default_factory=list)
 

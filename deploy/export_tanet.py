@@ -64,13 +64,28 @@ def example_inputs(grid: Any, points: Optional[np.ndarray] = None, seed: int = 0
     return inputs
 
 
+def _expanded_rows(index: Any) -> Any:
+    """The ``(N, 1)`` value an ``(N, C)`` scatter index was expanded from (``x.unsqueeze(1).expand(-1, C)``, the
+    pillar max's index), or None when the index is anything else."""
+    node = index.node()
+    if node.kind() != "onnx::Expand":
+        return None
+    src = next(iter(node.inputs()))
+    sizes = src.type().varyingSizes() if src.type().kind() == "TensorType" else None
+    return src if sizes is not None and len(sizes) == 2 and sizes[1] == 1 else None
+
+
 @contextlib.contextmanager
 def _plain_scatter_reduce(opset: int) -> Iterator[None]:
-    """Export ``Tensor.scatter_reduce`` as one ``ScatterElements`` node while the context is open.
+    """Export ``Tensor.scatter_reduce`` as one ``ScatterND`` / ``ScatterElements`` node while the context is open.
 
     torch's own symbolic wraps it in two ``If`` nodes for a rank-0 ``self`` (never the case here: the pillar max
     scatters into ``(P, C)``); ONNX Runtime's INT8 quantiser cannot handle those subgraphs (the quantised graph
-    fails to load). Only ``include_self=True`` with sum / prod / amin / amax maps onto ONNX's reductions.
+    fails to load). An index that is one column expanded over the channels (the pillar max,
+    ``models.tanet.pillar_net.PointIndex.pillar_max``) becomes a row-wise ``ScatterND`` on the column itself:
+    the same maxima, without the ``(N, C)`` int64 index and ONNX Runtime's element-wise ScatterElements loop (the
+    two were ~40 % of the narrow TANet's CPU time). Only ``include_self=True`` with sum / prod / amin / amax maps
+    onto ONNX's reductions.
     """
     from torch.onnx import register_custom_op_symbolic, symbolic_helper, unregister_custom_op_symbolic
 
@@ -80,6 +95,9 @@ def _plain_scatter_reduce(opset: int) -> Iterator[None]:
     def scatter_reduce(g: Any, self: Any, dim: int, index: Any, src: Any, reduce: str, include_self: bool) -> Any:
         if reduce not in modes or not include_self:
             raise RuntimeError(f"scatter_reduce(reduce={reduce!r}, include_self={include_self}) has no ONNX form")
+        rows = _expanded_rows(index) if dim == 0 else None
+        if rows is not None:  # whole rows: ScatterND reduces C-vectors per index, no (N, C) index tensor needed
+            return g.op("ScatterND", self, rows, src, reduction_s=modes[reduce])
         return g.op("ScatterElements", self, index, src, axis_i=dim, reduction_s=modes[reduce])
 
     register_custom_op_symbolic("aten::scatter_reduce", scatter_reduce, opset)

@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 
 #: Metadata key of the reduced-precision variants (JSON: variant and its settings).
 PRECISION_KEY = PREFIX + "precision"
+#: Operator types the FP16 variant keeps in float32 (no float16 kernel with a max reduction on ONNX Runtime's CPU).
+FP16_FP32_OPS = ("ScatterND", "ScatterElements")
 
 
 def parse_quantize(value: str, key: str = "export.quantize") -> List[str]:
@@ -171,11 +173,15 @@ def convert_fp16(fp32: Path, out: Path) -> Dict[str, Any]:
     import onnx
     from onnxruntime.transformers.float16 import convert_float_to_float16
 
-    model = convert_float_to_float16(onnx.load(str(fp32)), keep_io_types=True)
+    from onnxruntime.transformers.float16 import DEFAULT_OP_BLOCK_LIST
+
+    # ONNX Runtime's CPU ScatterND has no float16 max reduction (TANet's pillar max): those stay float32
+    model = convert_float_to_float16(onnx.load(str(fp32)), keep_io_types=True,
+                                     op_block_list=list(DEFAULT_OP_BLOCK_LIST) + list(FP16_FP32_OPS))
     _toposort(model.graph)  # the converter appends its input casts after their users
     tmp = out.with_name(f".{out.name}.tmp")
     onnx.save(model, str(tmp))
-    info = {"variant": "fp16", "io": "float32"}
+    info = {"variant": "fp16", "io": "float32", "fp32_ops": list(FP16_FP32_OPS)}
     _copy_metadata(fp32, tmp, info)
     tmp.replace(out)
     log.info("%s: FP16", out)
