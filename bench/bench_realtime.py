@@ -7,7 +7,8 @@ Run from the repository root (after ``export.py export.quantize=int8`` on the CP
 
 **The sequence**: the first sequence of the simulator's ``test`` split (its scene, crowd and robot path), simulated
 again with the five cameras rendered every ``--camera-stride`` sweeps (default 2: cameras at 5 Hz beside the
-10 Hz LiDAR; the stored test split renders them once a second), ``--seconds`` x 10 sweeps, cached on disk under
+10 Hz LiDAR; the stored test split renders them once a second), 60 s (or ``--seconds`` if longer) of sweeps of
+which the first ``--seconds`` x 10 are replayed, cached on disk under
 ``<data_root>/sim/<hash>/bench_realtime/`` and held in memory for the replay (nothing is read from disk while
 timed).
 
@@ -74,14 +75,15 @@ def bench_sequence(seconds: float, camera_stride: int) -> Any:
     return split_root(cfg, "bench_realtime") / sequence_specs(cfg, "bench_realtime")[0].name
 
 
-def load_frames(seq_dir: Path) -> tuple[list[Frame], list[tuple[np.ndarray, np.ndarray]], Any]:
-    """Every sweep as a :class:`Frame` in memory, its ground truth ``(boxes, ignore)`` (LiDAR frame) and the rig."""
+def load_frames(seq_dir: Path, n: int) -> tuple[list[Frame], list[tuple[np.ndarray, np.ndarray]], Any]:
+    """The first ``n`` sweeps as :class:`Frame` s in memory, their ground truth ``(boxes, ignore)`` (LiDAR frame)
+    and the rig."""
     from datasets.robot_format import RobotSequence
     from evaluation.run_eval import ground_truth_3d
 
     seq = RobotSequence(seq_dir)
     frames, gts = [], []
-    for i in tqdm(range(len(seq)), desc="loading", unit="frame"):
+    for i in tqdm(range(min(n, len(seq))), desc="loading", unit="frame"):
         s = seq[i]
         frames.append(Frame.from_sample(s))
         b, ign, _ = ground_truth_3d(s)
@@ -166,8 +168,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     lines = [head]
     for r in rows:
         if "output_hz" not in r:
-            lines.append(f"| {r['row']} | (every sweep, {r['mean_ms_per_sweep']:.0f} ms each) | – | – | – | – | – | "
-                         f"{r['fused_recall']:.3f} | {r['tracked_recall']:.3f} |")
+            lines.append(f"| {r['row']} | (every sweep, {r['mean_ms_per_sweep']:.0f} ms each) | – | – | – | – | "
+                         f"– | {r['fused_recall']:.3f} | {r['tracked_recall']:.3f} |")
             continue
         c, lat = r["camera"], r["latency_ms"]
         cam = f"{c.get('fused', 0)} / {c.get('late', 0)} / {c.get('dropped', 0)}" if c["mode"] == "async" else "sync"
@@ -190,7 +192,8 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("runtime.pipeline").setLevel(logging.ERROR)  # per-camera skip warnings of sweeps w/o images
-    frames, gts, rig = load_frames(bench_sequence(args.seconds, args.camera_stride))
+    frames, gts, rig = load_frames(bench_sequence(max(args.seconds, 60.0), args.camera_stride),
+                                   int(round(args.seconds * 10)))
     rows = [run_row(r, args.export_dir, rig, frames, gts, args.cameras_per_sweep, args.warmup)
             for r in args.rows.split(",")]
     if not args.no_unpaced:

@@ -46,7 +46,8 @@ from runtime.onnx_meta import variant_path
 from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_rows, lidar_only_fusion, replay,
                                  tracks_to_lidar)
 
-__all__ = ["FrameResult", "SequenceResult", "EvalInputError", "load_sequences", "load_pipeline_parts", "ground_truth_3d",
+__all__ = ["FrameResult", "SequenceResult", "EvalInputError", "load_sequences", "load_pipeline_parts",
+           "ground_truth_3d",
            "run_sequences", "compute_metrics", "ablation_metrics", "run_eval", "THESIS", "MODULES"]
 
 log = logging.getLogger(__name__)

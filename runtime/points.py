@@ -27,7 +27,8 @@ def clean_points(points: np.ndarray, source: str = "<points>") -> tuple[np.ndarr
     """Drop NaN/inf rows and all-zero "no return" rows (x = y = z = 0) from an ``(N, C>=3)`` cloud.
 
     Returns the kept points (float32, same columns; the input array itself when it is float32 and nothing is
-    dropped) and the counts of what was dropped; a non-empty drop is logged at DEBUG level with ``source``. Raises ``ValueError`` naming ``source`` on a wrong shape.
+    dropped) and the counts of what was dropped; a non-empty drop is logged at DEBUG level with ``source``.
+    Raises ``ValueError`` naming ``source`` on a wrong shape.
     """
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] < 3:

@@ -269,3 +269,27 @@ def test_params_dict_round_trip_and_validation() -> None:
         PostProcess3DParams(**{**d, "score_threshold": 1.5})
     with pytest.raises(ValueError, match="pre_nms_top_k"):
         PostProcess3DParams(**{**d, "pre_nms_top_k": 0})
+
+
+@pytest.mark.parametrize("logit_mean", [-4.0, 0.0])
+def test_decode_at_candidates_equals_decoding_every_anchor(logit_mean: float) -> None:
+    """runtime.detector3d.decode_tanet_outputs decodes the coarse boxes at the candidates only; the result is the
+    previous formulation's (all 20 000 coarse boxes decoded, then postprocess_3d) exactly."""
+    from runtime.detector3d import decode_tanet_outputs
+
+    grid = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000)
+    anchors = make_anchors(grid, AnchorSpec((0.8, 0.6, 1.73), (0.0, np.pi / 2), -0.1), stride=1).reshape(-1, 7)
+    rng = np.random.default_rng(3)
+    n = len(anchors)
+    out = {"box": rng.normal(0, 0.1, (1, n, 7)).astype(np.float32),
+           "cls_fine": rng.normal(logit_mean, 2.0, (1, n)).astype(np.float32),
+           "box_fine": rng.normal(0, 0.1, (1, n, 7)).astype(np.float32),
+           "dir_fine": rng.normal(0, 1, (1, n, 2)).astype(np.float32)}
+    params = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=1000, max_detections=100,
+                                 dir_offset=float(np.pi / 4), num_dir_bins=2)
+    coarse = decode_boxes(out["box"][0], anchors)
+    ref = postprocess_3d(out["cls_fine"][0], out["box_fine"][0], out["dir_fine"][0], coarse, params)
+    got = decode_tanet_outputs(out, anchors, params)
+    assert len(ref[0]) > 10
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
