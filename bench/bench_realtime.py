@@ -15,7 +15,7 @@ timed).
 **Rows** (each a fresh ``Pipeline.from_export`` with these overrides of the export's ``runtime.json``):
 
 * ``fp32_sync``: today's default: FP32 models, cameras in the step (the two detectors on the 2-thread pool),
-  ``runtime.onnx.intra_op_threads`` as exported;
+  onnxruntime choosing its threads (``intra_op_threads: 0``);
 * ``fp32_async``, ``int8_async``: the camera branch on its own worker (``camera_mode: async``), one onnxruntime
   thread per session (LiDAR in the stepping thread, cameras on the worker: one core each);
 * ``int8_async_rr``: as ``int8_async`` with ``camera_policy: round_robin``, ``--cameras-per-sweep`` cameras.
@@ -92,7 +92,8 @@ def load_frames(seq_dir: Path, n: int) -> tuple[list[Frame], list[tuple[np.ndarr
 
 
 ROWS: dict[str, dict[str, Any]] = {
-    "fp32_sync": {"variant": "fp32", "overrides": {}},
+    "fp32_sync": {"variant": "fp32", "overrides": {"pipeline": {"camera_mode": "sync"},
+                                                   "onnx": {"intra_op_threads": 0}}},
     "fp32_async": {"variant": "fp32", "overrides": {"pipeline": {"camera_mode": "async"},
                                                     "onnx": {"intra_op_threads": 1}}},
     "int8_async": {"variant": "int8", "overrides": {"pipeline": {"camera_mode": "async"},
@@ -147,7 +148,7 @@ def run_row(name: str, export_dir: Path, rig: Any, frames: list[Frame], gts: lis
 
 def unpaced_reference(export_dir: Path, rig: Any, frames: list[Frame], gts: list) -> dict[str, Any]:
     """``fp32_sync`` with every sweep processed, no clock."""
-    pipe = Pipeline.from_export(export_dir, rig=rig, variant="fp32")
+    pipe = Pipeline.from_export(export_dir, rig=rig, variant="fp32", overrides=ROWS["fp32_sync"]["overrides"])
     outputs = []
     with pipe:
         t0 = time.perf_counter()

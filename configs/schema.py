@@ -1018,6 +1018,9 @@ class PipelineConfig:
     cameras_per_sweep: int = 1
     #: async: camera jobs waiting for the worker; a new one replaces the oldest when full (counted as dropped).
     camera_queue_size: int = 1
+    #: A sweep that fuses no camera result (no images, every camera skipped, async with none fresh) is fused as
+    #: the LiDAR-only pipeline (the lower bound of ``fusion.lidar_range`` taken as 0: no camera saw the near range).
+    camera_gap_lidar_only: bool = True
 
     def __post_init__(self) -> None:
         _check_range(f"{self.KEY}.latency_window", self.latency_window, 1)

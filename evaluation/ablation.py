@@ -20,7 +20,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from runtime.boxes import BOX_DIM, transform_boxes
-from runtime.fusion import FusionParams, fuse
+from runtime.fusion import FusionParams, fuse, lidar_only_fusion
 from runtime.tracker import Tracker
 from runtime.transforms import invert_se3
 
@@ -91,13 +91,6 @@ def default_rows(n_terms: Sequence[int] = (3, 5, 7)) -> List[AblationRow]:
     for rule in ("duplicates", "collisions", "lidar_range", "camera_suppression"):
         rows.append(AblationRow(f"no {rule.replace('_', ' ')}", fusion={f"enable_{rule}": False}, group="fusion"))
     return rows
-
-
-def lidar_only_fusion(params: FusionParams) -> FusionParams:
-    """The fusion of the LiDAR-only pipeline: lower bound of ``lidar_range`` 0 (see :class:`runtime.pipeline.Pipeline`)."""
-    if params.enable_lidar_range and params.lidar_range[0] > 0.0:
-        return replace(params, lidar_range=(0.0, params.lidar_range[1]))
-    return params
 
 
 def tracks_to_lidar(tracks: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -275,6 +275,8 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
     rec3 = _Recorder(det3d) if det3d is not None else None
     rec2 = _Recorder(det2d) if det2d is not None else None
     out = []
+    runtime_cfg = {**runtime_cfg, "pipeline": {**dict(runtime_cfg.get("pipeline") or {}),
+                                               "camera_gap_lidar_only": bool(camera_gap_lidar_only)}}
     for seq in seqs:
         pipe = Pipeline.from_config(runtime_cfg, seq.rig, rec3, rec2, enable_lidar=rec3 is not None,
                                     enable_camera=rec2 is not None)

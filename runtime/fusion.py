@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -50,6 +50,7 @@ __all__ = [
     "suppress_duplicates",
     "suppress_collisions",
     "accept_lidar",
+    "lidar_only_fusion",
     "fuse",
 ]
 
@@ -216,6 +217,14 @@ def _inputs(boxes: np.ndarray | None, scores: np.ndarray | None, name: str,
         dropped["invalid"] += int((~finite).sum())
     idx = np.nonzero(finite)[0]
     return b[idx], sc[idx], idx
+
+
+def lidar_only_fusion(params: FusionParams) -> FusionParams:
+    """The fusion of a sweep without camera boxes: the lower bound of ``lidar_range`` 0 (it exists because the
+    cameras cover the near range; with no camera result the near people would otherwise be lost)."""
+    if params.enable_lidar_range and params.lidar_range[0] > 0.0:
+        return replace(params, lidar_range=(0.0, params.lidar_range[1]))
+    return params
 
 
 def fuse(lidar_boxes: np.ndarray | None, lidar_scores: np.ndarray | None, camera_boxes: np.ndarray | None,

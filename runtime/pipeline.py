@@ -30,7 +30,9 @@ whose timestamp goes backwards is ignored with a warning and the current tracks 
 not rigid, or a non-finite timestamp, raises ``ValueError`` (the caller's bug, not a sensor dropout).
 
 LiDAR-only mode (cameras disabled): the lower bound of ``fusion.lidar_range`` exists because the cameras cover
-the near range; without cameras it is set to 0 so near people are not lost (the upper bound is kept).
+the near range; without cameras it is set to 0 so near people are not lost (the upper bound is kept). The same
+holds for a single sweep without a camera result (``camera_gap_lidar_only``, default on): a sweep without images,
+with every camera skipped, or (async) with no fresh result is fused as LiDAR-only.
 """
 from __future__ import annotations
 
@@ -51,9 +53,9 @@ import numpy as np
 from .boxes import BOX_DIM, transform_boxes
 from .calib import RigCalib, default_jackal_rig
 from .camera_worker import CameraJob, CameraResult, CameraWorker
-from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, ConversionParams, ConversionResult,
-                         convert_all_cameras)
-from .fusion import FusionParams, FusionResult, fuse
+from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, STATUS_OK, ConversionParams,
+                         ConversionResult, convert_all_cameras)
+from .fusion import FusionParams, FusionResult, fuse, lidar_only_fusion
 from .points import clean_points
 from .tracker import TRACK_DTYPE, Tracker
 from .transforms import check_rigid, invert_se3
@@ -71,7 +73,7 @@ MODULES = ("det3d", "det2d", "conversion", "fusion", "tracking", "total")
 DEFAULT_PIPELINE: dict[str, Any] = {"enable_lidar": True, "enable_camera": True, "parallel": True,
                                     "latency_window": 1000, "depth_method": "uv_hough", "camera_mode": "sync",
                                     "camera_max_age": 0.1, "camera_policy": "all", "cameras_per_sweep": 1,
-                                    "camera_queue_size": 1}
+                                    "camera_queue_size": 1, "camera_gap_lidar_only": True}
 #: ``runtime.pipeline.camera_mode`` / ``camera_policy`` choices.
 CAMERA_MODES = ("sync", "async")
 CAMERA_POLICIES = ("all", "round_robin")
@@ -128,6 +130,8 @@ class PipelineParams:
             (``cameras_per_sweep`` cameras per sweep, in turn).
         cameras_per_sweep: round_robin: cameras per sweep (>= 1).
         camera_queue_size: async: pending camera jobs kept (>= 1); a full queue drops the oldest.
+        camera_gap_lidar_only: a sweep that fuses no camera result (no images, all cameras skipped, or async with
+            no fresh result) is fused as the LiDAR-only pipeline (lower bound of ``fusion.lidar_range`` 0).
     """
 
     enable_lidar: bool
@@ -140,9 +144,10 @@ class PipelineParams:
     camera_policy: str
     cameras_per_sweep: int
     camera_queue_size: int
+    camera_gap_lidar_only: bool
 
     def __post_init__(self) -> None:
-        for name in ("enable_lidar", "enable_camera", "parallel"):
+        for name in ("enable_lidar", "enable_camera", "parallel", "camera_gap_lidar_only"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"PipelineParams.{name} must be a bool, got {getattr(self, name)!r}")
         if isinstance(self.latency_window, bool) or int(self.latency_window) < 1:
@@ -246,7 +251,7 @@ class Pipeline:
         if not self.camera_on and fusion.enable_lidar_range and fusion.lidar_range[0] > 0.0:
             logger.info("pipeline: LiDAR-only: fusion.lidar_range lower bound %.2f m -> 0 (no cameras for the "
                         "near range)", fusion.lidar_range[0])
-            fusion = replace(fusion, lidar_range=(0.0, fusion.lidar_range[1]))
+            fusion = lidar_only_fusion(fusion)
         self.fusion = fusion
         self._lock = threading.Lock()  # skips, error kinds and latency deques are written by the camera worker too
         self.skips: Counter[str] = Counter()
@@ -427,8 +432,11 @@ class Pipeline:
             (lb, ls), dets = self._detect(points, images, lat)
             if self.camera_on:
                 conv, lat["conversion"] = _timed(self._convert, cams, dets, depths)
+        fusion = self.fusion
+        if self.camera_on and self.params.camera_gap_lidar_only and not _cameras_ran(conv):
+            fusion = lidar_only_fusion(fusion)  # no camera looked at the near range this sweep
         fused, lat["fusion"] = _timed(fuse, lb, ls, None if conv is None else conv.boxes,
-                                      None if conv is None else conv.scores, self.fusion, pose)
+                                      None if conv is None else conv.scores, fusion, pose)
         tracks, lat["tracking"] = _timed(self.tracker.step, fused.boxes_world, fused.scores, t)
         self._tracks = tracks
         lat["total"] = (time.perf_counter() - t0) * 1e3
@@ -614,6 +622,11 @@ class Pipeline:
                     self.skips[status] += 1
                     self.camera_skips[name][status] += 1
         return res
+
+
+def _cameras_ran(conv: ConversionResult | None) -> bool:
+    """Some camera's detections were lifted into ``conv`` (its status is OK)."""
+    return conv is not None and any(st == STATUS_OK for st in conv.status.values())
 
 
 def _pipeline_section(cfg: Mapping[str, Any]) -> dict[str, Any]:

@@ -221,3 +221,31 @@ def test_bad_camera_settings_are_refused() -> None:
                 {"camera_max_age": -0.1}, {"camera_queue_size": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PipelineConfig(**bad)
+
+
+def test_a_sweep_without_a_camera_result_keeps_near_lidar_boxes(rig) -> None:
+    """fusion.lidar_range drops LiDAR boxes nearer than 3 m because the cameras cover the near range; a sweep that
+    fused no camera result (no images, or async with nothing fresh) must not lose the near people."""
+    near = np.array([[2.0, 0.5, -0.1, 0.8, 0.6, 1.73, 0.0]])
+    for mode in ("sync", "async"):
+        pipe = Pipeline.from_config(runtime_cfg(camera_mode=mode), rig, FakeDet3D(boxes=near), FakeDet2D())
+        with pipe:
+            f = synthetic_frame(0.0)
+            f.images = f.depths = None
+            pipe.step(f)
+            assert len(pipe.last.fusion.boxes) == 1, mode  # no camera looked: the LiDAR box stays
+            pipe.step(synthetic_frame(0.1))  # sync: cameras in this step; async: submitted, not yet fused
+            if mode == "sync":
+                assert pipe.last.fusion.dropped["lidar_range"] == 1  # the cameras cover the near range
+            else:
+                assert pipe._worker.wait_idle(5.0)
+                nxt = synthetic_frame(0.2)
+                nxt.images = nxt.depths = None
+                pipe.step(nxt)  # fuses the t=0.1 result: cameras covered the near range
+                assert pipe.last.fusion.dropped["lidar_range"] == 1 and pipe.camera_stats()["fused"] == 1
+    off = Pipeline.from_config(runtime_cfg(camera_gap_lidar_only=False), rig, FakeDet3D(boxes=near), FakeDet2D())
+    with off:
+        f = synthetic_frame(0.0)
+        f.images = f.depths = None
+        off.step(f)
+        assert len(off.last.fusion.boxes) == 0  # the thesis rule as written
