@@ -18,7 +18,9 @@ timed).
   onnxruntime choosing its threads (``intra_op_threads: 0``);
 * ``fp32_async``, ``int8_async``: the camera branch on its own worker (``camera_mode: async``), one onnxruntime
   thread per session (LiDAR in the stepping thread, cameras on the worker: one core each);
-* ``int8_async_rr``: as ``int8_async`` with ``camera_policy: round_robin``, ``--cameras-per-sweep`` cameras.
+* ``int8_async_rr``: as ``int8_async`` with ``camera_policy: round_robin``, ``--cameras-per-sweep`` cameras;
+* ``mixed_async``: TANet-ped FP32 + YOLO INT8, async; ``mixed_async_cam2``: the same with the camera model on two
+  threads that do not spin (it can use the LiDAR core while the LiDAR waits for its next sweep).
 
 **Paced run** (:func:`runtime.realtime.paced_replay`): sweep ``i`` arrives at its timestamp on the wall clock; the
 newest arrived sweep is processed, the ones that arrived meanwhile are dropped. Reported: output rate, dropped
@@ -101,6 +103,15 @@ ROWS: dict[str, dict[str, Any]] = {
     "int8_async_rr": {"variant": "int8", "overrides": {"pipeline": {"camera_mode": "async",
                                                                     "camera_policy": "round_robin"},
                                                        "onnx": {"intra_op_threads": 1}}},
+    # extra rows: TANet FP32 (its INT8 graph is not faster on this CPU) + YOLO INT8; and the camera model on two
+    # non-spinning threads, so it can use the LiDAR core while the LiDAR waits for the next sweep
+    "mixed_async": {"variant": None, "overrides": {"pipeline": {"camera_mode": "async"},
+                                                   "onnx": {"intra_op_threads": 1, "variant_lidar": "fp32",
+                                                            "variant_camera": "int8"}}},
+    "mixed_async_cam2": {"variant": None, "overrides": {"pipeline": {"camera_mode": "async"},
+                                                        "onnx": {"intra_op_threads": 1, "camera_intra_op_threads": 2,
+                                                                 "allow_spinning": False, "variant_lidar": "fp32",
+                                                                 "variant_camera": "int8"}}},
 }
 
 

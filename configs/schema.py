@@ -799,6 +799,12 @@ class OnnxConfig:
     #: Threads across operators (only used with parallel execution); 0 lets onnxruntime choose.
     inter_op_threads: int = 0
     providers: List[str] = field(default_factory=lambda: ["CPUExecutionProvider"])
+    #: Intra-op threads of the camera model alone; 0: ``intra_op_threads`` (e.g. 1 for the LiDAR model and 2 for
+    #: the camera model, whose asynchronous worker can use the LiDAR core while that one waits for a sweep).
+    camera_intra_op_threads: int = 0
+    #: Idle onnxruntime threads busy-wait for the next operator (its default); ``false`` lets them sleep, which the
+    #: other session needs when the two share the cores.
+    allow_spinning: bool = True
     #: Precision of the LiDAR model the runtime loads: ``fp32`` (``tanet_ped.onnx``), ``int8`` / ``fp16``
     #: (``tanet_ped.int8.onnx`` ..., written by ``export.py export.quantize=...``).
     variant_lidar: str = "fp32"
@@ -808,6 +814,7 @@ class OnnxConfig:
     def __post_init__(self) -> None:
         _check_range(f"{self.KEY}.intra_op_threads", self.intra_op_threads, 0)
         _check_range(f"{self.KEY}.inter_op_threads", self.inter_op_threads, 0)
+        _check_range(f"{self.KEY}.camera_intra_op_threads", self.camera_intra_op_threads, 0)
         _check_choice(f"{self.KEY}.variant_lidar", self.variant_lidar, MODEL_VARIANTS)
         _check_choice(f"{self.KEY}.variant_camera", self.variant_camera, MODEL_VARIANTS)
         if not self.providers:

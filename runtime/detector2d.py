@@ -47,13 +47,14 @@ class Detector2D:
 
     @classmethod
     def from_onnx(cls, path: str | Path, intra_op_threads: int = 0, inter_op_threads: int = 0,
-                  providers: Sequence[str] | None = None) -> "Detector2D":
+                  providers: Sequence[str] | None = None, allow_spinning: bool = True) -> "Detector2D":
         """Load ``path`` (written by ``export.py``); every parameter comes from its metadata.
 
         Raises:
             ModelFileError: missing / corrupt file, metadata missing or not a YOLO person model (names the file).
         """
-        session, meta = open_session(path, KIND_YOLO, intra_op_threads, inter_op_threads, providers)
+        session, meta = open_session(path, KIND_YOLO, intra_op_threads, inter_op_threads, providers,
+                                     allow_spinning)
         assert isinstance(meta, YoloMeta)
         return cls(session, meta, str(path))
 

@@ -130,13 +130,14 @@ class Detector3D:
 
     @classmethod
     def from_onnx(cls, path: str | Path, intra_op_threads: int = 0, inter_op_threads: int = 0,
-                  providers: Sequence[str] | None = None) -> "Detector3D":
+                  providers: Sequence[str] | None = None, allow_spinning: bool = True) -> "Detector3D":
         """Load ``path`` (written by ``export.py``); every parameter comes from its metadata.
 
         Raises:
             ModelFileError: missing / corrupt file, metadata missing or not a TANet-ped model (names the file).
         """
-        session, meta = open_session(path, KIND_TANET, intra_op_threads, inter_op_threads, providers)
+        session, meta = open_session(path, KIND_TANET, intra_op_threads, inter_op_threads, providers,
+                                     allow_spinning)
         assert isinstance(meta, TANetMeta)
         return cls(session, meta, str(path))
 

@@ -240,7 +240,8 @@ class YoloMeta:
                    export=p.build(MetaKey.EXPORT, ExportInfo.from_dict))
 
 
-def _session(path: Path, intra_op_threads: int, inter_op_threads: int, providers: Sequence[str] | None) -> Any:
+def _session(path: Path, intra_op_threads: int, inter_op_threads: int, providers: Sequence[str] | None,
+             allow_spinning: bool = True) -> Any:
     import onnxruntime as ort
 
     if not path.exists():
@@ -250,6 +251,8 @@ def _session(path: Path, intra_op_threads: int, inter_op_threads: int, providers
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = int(intra_op_threads)
     opts.inter_op_num_threads = int(inter_op_threads)
+    if not allow_spinning:  # idle intra-op threads sleep instead of spinning (another session shares the cores)
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.log_severity_level = 3  # errors only: a corrupt file is reported by the exception below
     try:
         return ort.InferenceSession(str(path), sess_options=opts,
@@ -260,13 +263,16 @@ def _session(path: Path, intra_op_threads: int, inter_op_threads: int, providers
 
 
 def open_session(path: str | Path, kind: str, intra_op_threads: int = 0, inter_op_threads: int = 0,
-                 providers: Sequence[str] | None = None) -> tuple[Any, TANetMeta | YoloMeta]:
+                 providers: Sequence[str] | None = None, allow_spinning: bool = True
+                 ) -> tuple[Any, TANetMeta | YoloMeta]:
     """An onnxruntime session of ``path`` and its parsed metadata for model ``kind``.
 
     Args:
         kind: :data:`KIND_TANET` or :data:`KIND_YOLO`.
         intra_op_threads, inter_op_threads: onnxruntime thread counts (0: onnxruntime chooses).
         providers: execution providers in order of preference (default ``["CPUExecutionProvider"]``).
+        allow_spinning: idle intra-op threads busy-wait for the next operator (onnxruntime's default); ``False``
+            lets them sleep, for sessions that share the cores with another one.
     Raises:
         ModelFileError: see the module docstring; also when the graph's inputs / outputs are not the ones the
             metadata lists.
@@ -274,7 +280,7 @@ def open_session(path: str | Path, kind: str, intra_op_threads: int = 0, inter_o
     path = Path(path)
     if kind not in (KIND_TANET, KIND_YOLO):
         raise ValueError(f"open_session: kind must be {KIND_TANET!r} or {KIND_YOLO!r}, got {kind!r}")
-    sess = _session(path, intra_op_threads, inter_op_threads, providers)
+    sess = _session(path, intra_op_threads, inter_op_threads, providers, allow_spinning)
     meta_map = dict(sess.get_modelmeta().custom_metadata_map)
     meta: TANetMeta | YoloMeta = (TANetMeta if kind == KIND_TANET else YoloMeta).from_metadata(meta_map, str(path))
     inputs = tuple(i.name for i in sess.get_inputs())

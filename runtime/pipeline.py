@@ -322,7 +322,9 @@ class Pipeline:
         camera = pipe["enable_camera"] if enable_camera is None else enable_camera
         onnx = dict(cfg.get("onnx") or {})
         kw = {"intra_op_threads": int(onnx.get("intra_op_threads", 0)),
-              "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers")}
+              "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers"),
+              "allow_spinning": bool(onnx.get("allow_spinning", True))}
+        kw2 = {**kw, "intra_op_threads": int(onnx.get("camera_intra_op_threads", 0) or kw["intra_op_threads"])}
         det3d = det2d = None
         if lidar:
             path = _require(variant_path(d / "tanet_ped.onnx", variant or onnx.get("variant_lidar", "fp32")))
@@ -331,7 +333,7 @@ class Pipeline:
         if camera:
             path = _require(variant_path(d / "yolo_person.onnx", variant or onnx.get("variant_camera", "fp32")))
             from .detector2d import Detector2D
-            det2d = Detector2D.from_onnx(path, **kw)
+            det2d = Detector2D.from_onnx(path, **kw2)
         return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera)
 
     # ------------------------------------------------------------------------------------------ lifecycle
@@ -413,7 +415,8 @@ class Pipeline:
         t, pose = self._check_frame(frame)
         last = self.tracker.last_timestamp
         if last is not None and t < last:
-            self.skips["timestamp_backwards"] += 1
+            with self._lock:
+                self.skips["timestamp_backwards"] += 1
             logger.warning("pipeline: frame at %.6f s is before the previous one (%.6f s): ignored, tracks kept",
                            t, last)
             return self.tracks
