@@ -56,7 +56,7 @@ from .camera_worker import CameraJob, CameraResult, CameraWorker
 from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, STATUS_OK, ConversionParams,
                          ConversionResult, convert_all_cameras)
 from .fusion import FusionParams, FusionResult, fuse, lidar_only_fusion
-from .points import clean_points
+from .points import MISSING_INTENSITY, clean_points, with_intensity
 from .tracker import TRACK_DTYPE, Tracker
 from .transforms import check_rigid, invert_se3
 from .voxelize import _fields_from_dict, _to_jsonable
@@ -90,7 +90,8 @@ class Frame:
 
     Attributes:
         timestamp: LiDAR sweep time (s).
-        points: ``(N, 4)`` ``x, y, z, intensity`` in the LiDAR frame (m), or ``None`` (no sweep).
+        points: ``(N, 4)`` ``x, y, z, intensity`` in the LiDAR frame (m), or ``None`` (no sweep); ``(N, 3)`` gets
+            :data:`runtime.points.MISSING_INTENSITY` (counted ``no_intensity``), columns past the fourth are ignored.
         images: one ``(H, W, 3)`` uint8 **RGB** image per rig camera (rig order), entries ``None`` when missing;
             ``None``: no camera data at all.
         depths: one ``(H, W)`` uint16 depth image (mm, 0 = invalid) aligned to the colour image per camera,
@@ -543,7 +544,11 @@ class Pipeline:
         if len(pts) == 0:
             self._skip("empty_points", "point cloud empty after removing NaN / zero returns: LiDAR branch skipped")
             return None
-        return pts if pts.shape[1] == 4 else np.ascontiguousarray(pts[:, :4])
+        pts, padded = with_intensity(pts)
+        if padded:
+            self._skip("no_intensity", f"point cloud {np.shape(frame.points)} has no intensity column: intensity "
+                       f"{MISSING_INTENSITY} used (detections may be weaker)")
+        return pts
 
     def _camera_input(self, frame: Frame) -> list[int]:
         """Indices of the cameras with a well-formed image and a depth image; the others are counted skips."""

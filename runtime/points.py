@@ -6,7 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PointDropCounts", "clean_points"]
+__all__ = ["MISSING_INTENSITY", "PointDropCounts", "clean_points", "with_intensity"]
+
+#: Intensity given to the points of an ``(N, 3)`` x, y, z cloud (drivers and PCD files without an intensity
+#: field): the low end of the detector's intensity range.
+MISSING_INTENSITY = 0.0
 
 log = logging.getLogger(__name__)
 
@@ -44,3 +48,14 @@ def clean_points(points: np.ndarray, source: str = "<points>") -> tuple[np.ndarr
         return pts, counts  # nothing to drop: no copy
     log.debug("%s: dropped %d non-finite and %d zero-return points", source, counts.non_finite, counts.zero_return)
     return pts[finite & ~zero], counts
+
+
+def with_intensity(points: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``(N, 4)`` float32 x, y, z, intensity from an ``(N, >=3)`` cloud: the first four columns, or x, y, z with
+    :data:`MISSING_INTENSITY` appended when there are only three; the flag says whether it was appended."""
+    if points.shape[1] >= 4:
+        return (points if points.shape[1] == 4 else np.ascontiguousarray(points[:, :4])), False
+    out = np.empty((len(points), 4), dtype=np.float32)
+    out[:, :3] = points
+    out[:, 3] = MISSING_INTENSITY
+    return out, True

@@ -355,3 +355,19 @@ def test_oracle_detectors_on_simulated_frames_track_the_people() -> None:
     assert len(tracks) >= 3 and not p.skips
     d = np.hypot(*(tracks["box"][:, None, :2] - truth[None, :, :2]).transpose(2, 0, 1)).min(axis=1)
     assert np.all(d < 0.3), d
+
+
+def test_a_cloud_without_intensity_runs_the_lidar_branch(pipe, caplog) -> None:
+    """An (N, 3) cloud (drivers, PCD files) used to turn the LiDAR branch off with a traceback on every frame."""
+    from runtime.points import MISSING_INTENSITY
+
+    with caplog.at_level(logging.WARNING, logger="runtime.pipeline"):
+        for k in range(3):
+            f = synthetic_frame(0.1 * k)
+            f.points = f.points[:, :3].copy()
+            tracks = pipe.step(f)
+    seen = pipe.det3d.calls[-1]
+    assert seen.shape[1] == 4 and np.all(seen[:, 3] == MISSING_INTENSITY)
+    assert pipe.skips["no_intensity"] == 3 and "det3d_error" not in pipe.skips
+    assert np.any(np.all(np.isclose(tracks["box"][:, :2], LIDAR_BOX[0, :2]), axis=1))  # the LiDAR person is tracked
+    assert caplog.text.count("has no intensity column") == 1
