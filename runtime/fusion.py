@@ -188,17 +188,23 @@ def suppress_collisions(boxes: np.ndarray, scores: np.ndarray, r_dist: float) ->
     return np.nonzero(alive)[0]
 
 
-def accept_lidar(boxes: np.ndarray, scores: np.ndarray, params: FusionParams) -> tuple[np.ndarray, np.ndarray]:
+def accept_lidar(boxes: np.ndarray, scores: np.ndarray, params: FusionParams,
+                 near_covered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rule (c), LiDAR part: masks ``(in_range, score_ok)``, each ``(N,)`` bool.
 
     ``in_range``: BEV distance from the sensor in ``[lidar_range[0], lidar_range[1])`` (all True when
-    ``enable_lidar_range`` is off); ``score_ok``: ``score > thresh_lidar``.
+    ``enable_lidar_range`` is off); ``score_ok``: ``score > thresh_lidar``. ``near_covered`` ``(N,)`` bool: the
+    boxes a camera of this sweep looked at; a box nearer than ``lidar_range[0]`` that no camera looked at is kept
+    (``None``: every box counts as looked at, the thesis rule).
     """
     b = as_boxes(boxes)
     sc = np.asarray(scores, dtype=np.float64).reshape(-1)
     if params.enable_lidar_range:
         r = np.hypot(b[:, 0], b[:, 1])
-        in_range = (r >= params.lidar_range[0]) & (r < params.lidar_range[1])
+        near_ok = r >= params.lidar_range[0]
+        if near_covered is not None:
+            near_ok |= ~np.asarray(near_covered, dtype=bool).reshape(-1)
+        in_range = near_ok & (r < params.lidar_range[1])
     else:
         in_range = np.ones(len(b), dtype=bool)
     return in_range, sc > params.thresh_lidar
@@ -229,7 +235,7 @@ def lidar_only_fusion(params: FusionParams) -> FusionParams:
 
 def fuse(lidar_boxes: np.ndarray | None, lidar_scores: np.ndarray | None, camera_boxes: np.ndarray | None,
          camera_scores: np.ndarray | None, params: FusionParams,
-         T_world_from_lidar: np.ndarray | None = None) -> FusionResult:
+         T_world_from_lidar: np.ndarray | None = None, lidar_near_covered: np.ndarray | None = None) -> FusionResult:
     """Fuse LiDAR and camera person boxes (thesis Algorithm 1, see the module docstring).
 
     Args:
@@ -239,6 +245,9 @@ def fuse(lidar_boxes: np.ndarray | None, lidar_scores: np.ndarray | None, camera
         camera_scores: ``(M,)`` their scores.
         params: fusion parameters.
         T_world_from_lidar: 4 x 4 robot pose (LiDAR -> world); ``None``: identity (world = LiDAR frame).
+        lidar_near_covered: ``(N,)`` bool per LiDAR box: a camera of this sweep looked at it. Only those are
+            subject to the near bound of ``lidar_range`` (``None``: all are, as in the thesis); for sweeps where
+            only some cameras ran (round robin).
     Returns:
         A :class:`FusionResult` (LiDAR boxes first, then camera boxes, each in input order).
     Raises:
@@ -262,7 +271,8 @@ def fuse(lidar_boxes: np.ndarray | None, lidar_scores: np.ndarray | None, camera
         keep_c = keep_c[k]
 
     # (c) LiDAR acceptance, then camera boxes not near an accepted LiDAR box.
-    in_range, score_ok = accept_lidar(lb, ls, params)
+    covered = None if lidar_near_covered is None else np.asarray(lidar_near_covered, dtype=bool).reshape(-1)[lidx]
+    in_range, score_ok = accept_lidar(lb, ls, params, covered)
     dropped["lidar_range"] = int((~in_range).sum())
     dropped["lidar_score"] = int((in_range & ~score_ok).sum())
     keep_l = np.nonzero(in_range & score_ok)[0]

@@ -132,7 +132,9 @@ class PipelineParams:
         cameras_per_sweep: round_robin: cameras per sweep (>= 1).
         camera_queue_size: async: pending camera jobs kept (>= 1); a full queue drops the oldest.
         camera_gap_lidar_only: a sweep that fuses no camera result (no images, all cameras skipped, or async with
-            no fresh result) is fused as the LiDAR-only pipeline (lower bound of ``fusion.lidar_range`` 0).
+            no fresh result) is fused as the LiDAR-only pipeline (lower bound of ``fusion.lidar_range`` 0); one
+            that fuses some cameras only (round robin) applies that lower bound only to the LiDAR boxes those
+            cameras looked at (box centre inside one of their images).
     """
 
     enable_lidar: bool
@@ -436,11 +438,15 @@ class Pipeline:
             (lb, ls), dets = self._detect(points, images, lat)
             if self.camera_on:
                 conv, lat["conversion"] = _timed(self._convert, cams, dets, depths)
-        fusion = self.fusion
-        if self.camera_on and self.params.camera_gap_lidar_only and not _cameras_ran(conv):
-            fusion = lidar_only_fusion(fusion)  # no camera looked at the near range this sweep
+        fusion, covered = self.fusion, None
+        if self.camera_on and self.params.camera_gap_lidar_only:
+            ran = _cameras_ran(conv)
+            if not ran:
+                fusion = lidar_only_fusion(fusion)  # no camera looked at the near range this sweep
+            elif len(ran) < len(self.rig.cameras):
+                covered = self._seen_by(ran, lb)  # some cameras: the near rule only where they looked
         fused, lat["fusion"] = _timed(fuse, lb, ls, None if conv is None else conv.boxes,
-                                      None if conv is None else conv.scores, fusion, pose)
+                                      None if conv is None else conv.scores, fusion, pose, covered)
         tracks, lat["tracking"] = _timed(self.tracker.step, fused.boxes_world, fused.scores, t)
         self._tracks = tracks
         lat["total"] = (time.perf_counter() - t0) * 1e3
@@ -489,6 +495,16 @@ class Pipeline:
                              kind, what)
         elif n % 100 == 0:
             logger.warning("pipeline: %s failed (%s) %d times: %s", branch, kind, n, what)
+
+    def _seen_by(self, cameras: set[str], boxes: np.ndarray) -> np.ndarray:
+        """``(N,)`` bool: the centre of each LiDAR-frame box projects into the image of one of ``cameras``."""
+        seen = np.zeros(len(boxes), dtype=bool)
+        for cam in self.rig.cameras:
+            if cam.name in cameras and len(boxes):
+                uv, z = cam.project_lidar(boxes[:, :3])
+                inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+                seen |= (z > 0) & inside
+        return seen
 
     def _schedule(self, cams: list[int]) -> list[int]:
         """The cameras to run this sweep: all of ``cams`` (policy ``all``) or the next ``cameras_per_sweep`` of
@@ -632,9 +648,9 @@ class Pipeline:
         return res
 
 
-def _cameras_ran(conv: ConversionResult | None) -> bool:
-    """Some camera's detections were lifted into ``conv`` (its status is OK)."""
-    return conv is not None and any(st == STATUS_OK for st in conv.status.values())
+def _cameras_ran(conv: ConversionResult | None) -> set[str]:
+    """Names of the cameras whose detections were lifted into ``conv`` (status OK)."""
+    return set() if conv is None else {name for name, st in conv.status.items() if st == STATUS_OK}
 
 
 def _pipeline_section(cfg: Mapping[str, Any]) -> dict[str, Any]:

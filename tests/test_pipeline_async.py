@@ -249,3 +249,19 @@ def test_a_sweep_without_a_camera_result_keeps_near_lidar_boxes(rig) -> None:
         f.images = f.depths = None
         off.step(f)
         assert len(off.last.fusion.boxes) == 0  # the thesis rule as written
+
+
+def test_round_robin_applies_the_near_rule_only_where_its_cameras_looked(rig) -> None:
+    """With one camera per sweep, a near LiDAR person behind the robot (outside that camera's image) must stay,
+    one in front of it (inside the image) is the camera's to report."""
+    front = [2.0, 0.2, -0.1, 0.8, 0.6, 1.73, 0.0]
+    back = [-2.0, -0.2, -0.1, 0.8, 0.6, 1.73, 0.0]
+    seen_by_cam0 = [rig.cameras[0].project_lidar(np.array([b[:3]])) for b in (front, back)]
+    inside = [bool(z[0] > 0 and 0 <= uv[0, 0] < W and 0 <= uv[0, 1] < H) for uv, z in seen_by_cam0]
+    assert inside == [True, False]  # the rig's first camera looks forward
+    pipe = Pipeline.from_config(runtime_cfg(camera_policy="round_robin", cameras_per_sweep=1), rig,
+                                FakeDet3D(boxes=np.array([front, back])), FakeDet2D())
+    with pipe:
+        pipe.step(synthetic_frame(0.0))  # camera 0 only
+        lidar = pipe.last.fusion.boxes[pipe.last.fusion.source == SOURCE_LIDAR]
+    assert pipe.last.fusion.dropped["lidar_range"] == 1 and len(lidar) == 1 and lidar[0, 0] == pytest.approx(-2.0)
