@@ -42,7 +42,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from evaluation._frames import nan_to_none
-from runtime.onnx_meta import variant_path
+from runtime.onnx_meta import KIND_TANET, KIND_YOLO, model_files, session_kwargs
 from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_rows, lidar_only_fusion, replay,
                                  tracks_to_lidar)
 
@@ -205,30 +205,27 @@ def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_flo
         raise EvalInputError(f"{rt}: missing (run export.py first, or set eval.export_dir)")
     cfg = json.loads(rt.read_text())
     onnx = dict(cfg.get("onnx") or {})
-    kw = {"intra_op_threads": int(onnx_threads or onnx.get("intra_op_threads", 0)),
-          "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers")}
     pipe = dict(cfg.get("pipeline") or {})
     if pipe.get("camera_mode", "sync") != "sync":
         log.info("%s: runtime.pipeline.camera_mode=%s: evaluated as sync", rt, pipe["camera_mode"])
         cfg["pipeline"] = {**pipe, "camera_mode": "sync"}
-    files = {}
-    for name, key in (("tanet_ped", "variant_lidar"), ("yolo_person", "variant_camera")):
+    files = model_files(d, onnx, variant)
+    for kind, key in ((KIND_TANET, "variant_lidar"), (KIND_YOLO, "variant_camera")):
         v = variant or onnx.get(key, "fp32")
-        files[name] = variant_path(d / f"{name}.onnx", v)
-        if v != "fp32" and not files[name].is_file():
-            raise EvalInputError(f"{files[name]}: missing (`export.py export.quantize={v}` writes it)")
-    tanet_file, yolo_file = files["tanet_ped"], files["yolo_person"]
+        if v != "fp32" and not files[kind].is_file():  # a variant asked for but not exported
+            raise EvalInputError(f"{files[kind]}: missing (`export.py export.quantize={v}` writes it)")
+    tanet_file, yolo_file = files[KIND_TANET], files[KIND_YOLO]
     det3d = det2d = None
     if tanet_file.is_file() and pipe.get("enable_lidar", True):
         from runtime.detector3d import Detector3D
 
-        det3d = Detector3D.from_onnx(tanet_file, **kw)
+        det3d = Detector3D.from_onnx(tanet_file, **session_kwargs(onnx, KIND_TANET, onnx_threads))
         if 0.0 <= score_floor < det3d.params.score_threshold:
             det3d.params = dataclasses.replace(det3d.params, score_threshold=float(score_floor))
     if yolo_file.is_file() and pipe.get("enable_camera", True):
         from runtime.detector2d import Detector2D
 
-        det2d = Detector2D.from_onnx(yolo_file, **kw)
+        det2d = Detector2D.from_onnx(yolo_file, **session_kwargs(onnx, KIND_YOLO, onnx_threads))
         if 0.0 <= score_floor < det2d.params.conf_threshold:
             det2d.params = dataclasses.replace(det2d.params, conf_threshold=float(score_floor))
     if det3d is None and det2d is None:

@@ -118,12 +118,6 @@ class CameraWorker:
             self._results.clear()
             return newest
 
-    @property
-    def busy(self) -> bool:
-        """A job is running or pending."""
-        with self._cond:
-            return self._busy or bool(self._pending)
-
     def wait_idle(self, timeout: float) -> bool:
         """Block until no job runs or is pending (tests, shutdown); ``False`` when ``timeout`` (s) ran out."""
         deadline = time.monotonic() + timeout

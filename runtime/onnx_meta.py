@@ -24,7 +24,8 @@ from .voxelize import PillarGrid, _fields_from_dict
 from .yolo_post import YoloParams
 
 __all__ = ["PREFIX", "FORMAT", "KIND_TANET", "KIND_YOLO", "BOX_CODING", "MetaKey", "ModelFileError", "ExportInfo",
-           "TANetMeta", "YoloMeta", "open_session", "read_metadata"]
+           "TANetMeta", "YoloMeta", "VARIANTS", "variant_path", "model_files", "session_kwargs", "open_session",
+           "read_metadata"]
 
 log = logging.getLogger(__name__)
 
@@ -304,6 +305,26 @@ def variant_path(fp32_path: str | Path, variant: str) -> Path:
     if variant not in VARIANTS:
         raise ValueError(f"model variant must be one of {list(VARIANTS)}, got {variant!r}")
     return p if variant == "fp32" else p.with_name(f"{p.stem}.{variant}{p.suffix}")
+
+
+def model_files(export_dir: str | Path, onnx_cfg: Mapping[str, Any], variant: str | None = None) -> dict[str, Path]:
+    """``{"tanet_ped": path, "yolo_person": path}``: the files of an export folder the runtime loads, in the
+    variant ``variant`` for both models, else ``onnx_cfg``'s ``variant_lidar`` / ``variant_camera`` (``fp32``
+    when absent). The files are not checked for existence."""
+    d = Path(export_dir)
+    return {KIND_TANET: variant_path(d / f"{KIND_TANET}.onnx", variant or onnx_cfg.get("variant_lidar", "fp32")),
+            KIND_YOLO: variant_path(d / f"{KIND_YOLO}.onnx", variant or onnx_cfg.get("variant_camera", "fp32"))}
+
+
+def session_kwargs(onnx_cfg: Mapping[str, Any], kind: str, intra_op_threads: int = 0) -> dict[str, Any]:
+    """The ``from_onnx`` keyword arguments of model ``kind`` from a ``runtime.onnx`` section (``runtime.json``);
+    ``intra_op_threads > 0`` overrides the section's threads for both models."""
+    threads = int(onnx_cfg.get("intra_op_threads", 0))
+    if kind == KIND_YOLO:
+        threads = int(onnx_cfg.get("camera_intra_op_threads", 0)) or threads
+    return {"intra_op_threads": int(intra_op_threads) or threads,
+            "inter_op_threads": int(onnx_cfg.get("inter_op_threads", 0)), "providers": onnx_cfg.get("providers"),
+            "allow_spinning": bool(onnx_cfg.get("allow_spinning", True))}
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:

@@ -312,7 +312,7 @@ class Pipeline:
                 ``{"pipeline": {"camera_mode": "async"}, "onnx": {"intra_op_threads": 1}}``.
         Only the ONNX files of the enabled branches are loaded.
         """
-        from .onnx_meta import variant_path
+        from .onnx_meta import KIND_TANET, KIND_YOLO, model_files, session_kwargs
 
         d = Path(export_dir)
         cfg = _merge(json.loads((d / "runtime.json").read_text()), overrides or {})
@@ -324,19 +324,14 @@ class Pipeline:
         lidar = pipe["enable_lidar"] if enable_lidar is None else enable_lidar
         camera = pipe["enable_camera"] if enable_camera is None else enable_camera
         onnx = dict(cfg.get("onnx") or {})
-        kw = {"intra_op_threads": int(onnx.get("intra_op_threads", 0)),
-              "inter_op_threads": int(onnx.get("inter_op_threads", 0)), "providers": onnx.get("providers"),
-              "allow_spinning": bool(onnx.get("allow_spinning", True))}
-        kw2 = {**kw, "intra_op_threads": int(onnx.get("camera_intra_op_threads", 0) or kw["intra_op_threads"])}
+        files = model_files(d, onnx, variant)
         det3d = det2d = None
         if lidar:
-            path = _require(variant_path(d / "tanet_ped.onnx", variant or onnx.get("variant_lidar", "fp32")))
             from .detector3d import Detector3D  # the detectors pull in onnxruntime: load only what is used
-            det3d = Detector3D.from_onnx(path, **kw)
+            det3d = Detector3D.from_onnx(_require(files[KIND_TANET]), **session_kwargs(onnx, KIND_TANET))
         if camera:
-            path = _require(variant_path(d / "yolo_person.onnx", variant or onnx.get("variant_camera", "fp32")))
             from .detector2d import Detector2D
-            det2d = Detector2D.from_onnx(path, **kw2)
+            det2d = Detector2D.from_onnx(_require(files[KIND_YOLO]), **session_kwargs(onnx, KIND_YOLO))
         return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera)
 
     # ------------------------------------------------------------------------------------------ lifecycle

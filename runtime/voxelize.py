@@ -212,6 +212,34 @@ def voxelize(points: np.ndarray, grid: PillarGrid, rng: np.random.Generator | No
     pts = pts[inside]
     if len(ids) == 0:
         return _empty_pillars(T)
+    cells = _group_cells(ids, grid, rng)
+    P = len(cells.groups)
+    pillar_of_group = np.full(len(cells.starts), -1, dtype=np.int64)
+    pillar_of_group[cells.groups] = np.arange(P)
+    pillar = np.repeat(pillar_of_group, cells.counts)  # per sorted point
+    slot = np.arange(len(ids)) - np.repeat(cells.starts, cells.counts)
+    sel = (pillar >= 0) & (slot < T)
+    out = np.zeros((P, T, 4), dtype=np.float32)
+    out[pillar[sel], slot[sel]] = pts[cells.perm[sel]]
+    num = np.minimum(cells.counts[cells.groups], T).astype(np.int32)
+    return Pillars(points=out, coords=cells.coords, num_points=num)
+
+
+@dataclass
+class _Cells:
+    """The points grouped by cell: ``perm`` sorts the points by cell id (stable), ``starts`` / ``counts`` are the
+    runs of each cell in that order, ``groups`` the kept cells' run indices in pillar order (first appearance),
+    ``coords`` ``(P, 2)`` int32 ``(iy, ix)`` of the kept cells."""
+
+    perm: np.ndarray
+    starts: np.ndarray
+    counts: np.ndarray
+    groups: np.ndarray
+    coords: np.ndarray
+
+
+def _group_cells(ids: np.ndarray, grid: PillarGrid, rng: np.random.Generator | None) -> _Cells:
+    """Group points by their linear cell ids ``(M,)`` (one stable sort) and pick the pillars to keep."""
     # Small grids sort as uint16 (numpy uses a radix sort for those); stability keeps point order per cell.
     key = ids.astype(np.uint16) if grid.nx * grid.ny <= np.iinfo(np.uint16).max + 1 else ids
     perm = np.argsort(key, kind="stable")
@@ -220,17 +248,9 @@ def voxelize(points: np.ndarray, grid: PillarGrid, rng: np.random.Generator | No
     counts = np.diff(np.r_[starts, len(sorted_ids)])
     by_appearance = np.argsort(perm[starts])  # perm[starts]: first (smallest) point index of each cell
     groups = by_appearance[_select_pillars(len(starts), grid.max_pillars, rng)]
-    P = len(groups)
-    pillar_of_group = np.full(len(starts), -1, dtype=np.int64)
-    pillar_of_group[groups] = np.arange(P)
-    pillar = np.repeat(pillar_of_group, counts)  # per sorted point
-    slot = np.arange(len(sorted_ids)) - np.repeat(starts, counts)
-    sel = (pillar >= 0) & (slot < T)
-    out = np.zeros((P, T, 4), dtype=np.float32)
-    out[pillar[sel], slot[sel]] = pts[perm[sel]]
     cell = sorted_ids[starts[groups]]
     coords = np.stack([cell // grid.nx, cell % grid.nx], axis=1).astype(np.int32)
-    return Pillars(points=out, coords=coords, num_points=np.minimum(counts[groups], T).astype(np.int32))
+    return _Cells(perm, starts, counts, groups, coords)
 
 
 def point_mask(pillars: Pillars) -> np.ndarray:
@@ -387,17 +407,10 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
         return None, np.zeros((0, 4), np.float32)
     T = grid.max_points_per_pillar
     ids = cells[1][idx].astype(np.int64) * grid.nx + cells[0][idx].astype(np.int64)
-    key = ids.astype(np.uint16) if grid.nx * grid.ny <= np.iinfo(np.uint16).max + 1 else ids
-    perm = np.argsort(key, kind="stable")
-    sorted_ids = ids[perm]
-    starts = np.flatnonzero(np.r_[True, sorted_ids[1:] != sorted_ids[:-1]])
-    counts = np.diff(np.r_[starts, len(sorted_ids)])
-    groups = np.argsort(perm[starts])[_select_pillars(len(starts), grid.max_pillars, None)]
-    num = np.minimum(counts[groups], T)
+    c = _group_cells(ids, grid, None)
+    num = np.minimum(c.counts[c.groups], T)
     off = np.cumsum(num) - num
-    in_sorted = np.repeat(starts[groups] - off, num) + np.arange(int(num.sum()))
-    cell = sorted_ids[starts[groups]]
-    coords = np.stack([cell // grid.nx, cell % grid.nx], axis=1).astype(np.int32)
-    pillars = Pillars(points=np.zeros((len(groups), T, 0), np.float32), coords=coords,
+    in_sorted = np.repeat(c.starts[c.groups] - off, num) + np.arange(int(num.sum()))
+    pillars = Pillars(points=np.zeros((len(c.groups), T, 0), np.float32), coords=c.coords,
                       num_points=num.astype(np.int32))
-    return pillars, pts[idx[perm[in_sorted]]]
+    return pillars, pts[idx[c.perm[in_sorted]]]
