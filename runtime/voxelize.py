@@ -31,6 +31,8 @@ __all__ = [
 EDGE_TOL = 1e-5
 #: Channels of :func:`decorate`: x, y, z, r, 3 offsets to the pillar mean, 3 offsets to the pillar centre.
 DECORATED_FEATURES = 10
+#: One decorated point row (10 float32) as a single void item, for fast 1-D scatters.
+_ROW = np.dtype((np.void, 4 * DECORATED_FEATURES))
 #: Relative tolerance on ``extent / size`` being a whole number of cells (as ``configs.schema`` checks).
 _DIVISIBILITY_TOL = 1e-6
 
@@ -322,9 +324,10 @@ def _decorated_rows(real: np.ndarray, p: np.ndarray, pillars: Pillars, grid: Pil
     rows[:, 0:4] = real
     for k in range(3):  # column by column (the same float64 arithmetic as on (n_real, 3) arrays, less memory)
         x = real[:, k].astype(np.float64)
-        means[:, k] = np.bincount(p, weights=x, minlength=P) / n
-        rows[:, 4 + k] = x - means[p, k]
-        rows[:, 7 + k] = x - centres[p, k]
+        mean_k = np.bincount(p, weights=x, minlength=P) / n
+        means[:, k] = mean_k
+        rows[:, 4 + k] = x - np.take(mean_k, p)  # 1-D take: ~3x a 2-D (p, k) fancy index
+        rows[:, 7 + k] = x - np.take(np.ascontiguousarray(centres[:, k]), p)
     return rows, means
 
 
@@ -353,9 +356,10 @@ class PillarBuffers:
         ``point_cloud_range`` (half-open) or its cells (:func:`voxelize`'s edge rule).
         """
         T = self.grid.max_points_per_pillar
-        flat_features = self.features.reshape(-1, DECORATED_FEATURES)  # views: one flat index per slot
+        # views with one element per slot: a 40-byte void per feature row scatters ~1.5x faster than 2-D rows
+        flat_features = self.features.reshape(-1, DECORATED_FEATURES).view(_ROW)[:, 0]
         flat_mask = self.mask.reshape(-1)
-        flat_features[self._written] = 0.0
+        flat_features[self._written] = np.zeros((), _ROW)
         flat_mask[self._written] = False
         self._written = self._written[:0]
         pillars, real = _grouped(points, self.grid)
@@ -364,7 +368,7 @@ class PillarBuffers:
         p, t = _real_slots(pillars)
         rows, means = _decorated_rows(real, p, pillars, self.grid)
         slots = p * T + t
-        flat_features[slots] = rows
+        flat_features[slots] = rows.view(_ROW)[:, 0]
         flat_mask[slots] = True
         self._written = slots
         P = len(pillars)
@@ -389,28 +393,51 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
                          f"{pts.shape}")
     pts = pts[:, :4].astype(np.float32, copy=False)
     keep = np.isfinite(pts[:, 3])
-    nonzero = np.zeros(len(pts), dtype=bool)
     pcr, vs = grid.point_cloud_range, grid.voxel_size
     cells = []
     for k, n in enumerate((grid.nx, grid.ny, 1)):
-        col = pts[:, k]
-        nonzero |= col != 0.0
-        c = col.astype(np.float64)
-        i = np.floor((c - pcr[k]) / vs[k] + EDGE_TOL)  # _cell_indices' rule
+        c = pts[:, k].astype(np.float64)
+        i = np.subtract(c, pcr[k])  # _cell_indices' rule, floor((c - min) / size + EDGE_TOL), in place
+        i /= vs[k]
+        i += EDGE_TOL
+        np.floor(i, out=i)
         # crop_to_range (min <= c < max) and the cell test (0 <= i < n) together: c >= min gives i >= 0, and
         # i < n gives c < max; NaN and -inf fail the first test, +inf the second (clean_points' non-finite rows)
-        keep &= (c >= pcr[k]) & (i < n)
+        keep &= c >= pcr[k]
+        keep &= i < n
         cells.append(i)
-    keep &= nonzero  # clean_points' zero returns
+    cells[1] *= grid.nx
+    cells[1] += cells[0]  # the linear cell id iy * nx + ix, exact in float64
     idx = np.flatnonzero(keep)
+    ids = np.take(cells[1], idx).astype(np.int64)
+    idx, ids = _drop_zero_returns(pts, idx, ids, grid)  # clean_points' x = y = z = 0 rows
     if len(idx) == 0:
         return None, np.zeros((0, 4), np.float32)
     T = grid.max_points_per_pillar
-    ids = cells[1][idx].astype(np.int64) * grid.nx + cells[0][idx].astype(np.int64)
     c = _group_cells(ids, grid, None)
     num = np.minimum(c.counts[c.groups], T)
     off = np.cumsum(num) - num
     in_sorted = np.repeat(c.starts[c.groups] - off, num) + np.arange(int(num.sum()))
     pillars = Pillars(points=np.zeros((len(c.groups), T, 0), np.float32), coords=c.coords,
                       num_points=num.astype(np.int32))
-    return pillars, pts[idx[c.perm[in_sorted]]]
+    return pillars, np.take(pts, np.take(idx, np.take(c.perm, in_sorted)), axis=0)  # take: ~8x a fancy row index
+
+
+def _drop_zero_returns(pts: np.ndarray, idx: np.ndarray, ids: np.ndarray, grid: PillarGrid
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """``idx`` / ``ids`` (kept point indices and their cell ids) without the points at x = y = z = 0.
+
+    Such a point can only lie in the one cell that holds the origin, so only that cell's points are tested.
+    """
+    origin = [math.floor((0.0 - grid.point_cloud_range[k]) / grid.voxel_size[k] + EDGE_TOL) for k in range(3)]
+    if not all(0 <= o < n for o, n in zip(origin, (grid.nx, grid.ny, 1))) or not all(
+            grid.point_cloud_range[k] <= 0.0 for k in range(3)):
+        return idx, ids  # the origin is cropped: no zero return survived
+    suspects = np.flatnonzero(ids == origin[1] * grid.nx + origin[0])
+    if len(suspects) == 0:
+        return idx, ids
+    zero = ~np.any(pts[idx[suspects], :3] != 0.0, axis=1)
+    if not zero.any():
+        return idx, ids
+    drop = suspects[zero]
+    return np.delete(idx, drop), np.delete(ids, drop)
