@@ -143,8 +143,8 @@ def _input_section(m: Mapping[str, Any]) -> str:
         lines.append("- **frames that failed to load (skipped)**: " + "; ".join(
             f"{k}: {len(v)} ({', '.join(v[:5])})" for k, v in i["failed_frames"].items()))
     if i.get("pipeline_skips"):
-        lines.append("- pipeline skips (`Pipeline.skips`; `missing_image` counts the cameras of the LiDAR-only "
-                     "frames): " + ", ".join(f"{k} {v}" for k, v in sorted(i["pipeline_skips"].items())))
+        lines.append("- pipeline skips (`Pipeline.skips`; frames without camera input are LiDAR-only, not "
+                     "skips): " + ", ".join(f"{k} {v}" for k, v in sorted(i["pipeline_skips"].items())))
     lidar = ((m.get("detection") or {}).get("lidar") or {})
     for k in ("skipped_pred_frames", "frames_without_predictions", "missing_gt_frames"):
         if lidar.get(k):

@@ -7,8 +7,10 @@
 2. **Pipeline** (:func:`run_sequences`): ``runtime.Pipeline`` built from the export's ``runtime.json`` and ONNX
    files (without ``yolo_person.onnx``: LiDAR-only) with the sequence's own rig, one ``step`` per LiDAR frame.
    Frames without camera images (the simulator renders them every k-th sweep; ``eval.camera_every``) are
-   LiDAR-only input, fused like the LiDAR-only pipeline when ``eval.camera_gap_lidar_only``. Per frame it
-   keeps: the LiDAR detector's raw boxes (at ``eval.ap_score_floor``) and those past
+   LiDAR-only input: the step runs with the camera branch off (no per-camera ``missing_image`` skip, no
+   conversion latency), fused like the LiDAR-only pipeline when ``eval.camera_gap_lidar_only``; one log line per
+   run counts them. A missing or malformed image or depth image on a camera frame is still a warned, counted
+   pipeline skip. Per frame it keeps: the LiDAR detector's raw boxes (at ``eval.ap_score_floor``) and those past
    ``runtime.lidar_score_threshold``, the lifted RGB-D boxes, the fused boxes, the tracks (moved back to the
    LiDAR frame with the frame's pose), the per-camera 2D boxes, the latency of every module, and the ground
    truth (``ignore`` flags and non-pedestrian classes as ignore boxes). A frame that fails to load is skipped
@@ -274,9 +276,11 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
     out = []
     runtime_cfg = {**runtime_cfg, "pipeline": {**dict(runtime_cfg.get("pipeline") or {}),
                                                "camera_gap_lidar_only": bool(camera_gap_lidar_only)}}
+    camera_branch = False
     for seq in seqs:
         pipe = Pipeline.from_config(runtime_cfg, seq.rig, rec3, rec2, enable_lidar=rec3 is not None,
                                     enable_camera=rec2 is not None)
+        camera_branch = pipe.camera_on
         full_fusion = pipe.fusion
         gap_fusion = lidar_only_fusion(full_fusion) if camera_gap_lidar_only else full_fusion
         n = len(seq) if max_frames <= 0 else min(len(seq), max_frames)
@@ -294,7 +298,7 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
                     log.error("%s frame %d (%s) skipped: %s", seq.name, i, seq.frame_ids[i], exc)
                     res.failed_frames.append(seq.frame_ids[i])
                     continue
-                cam = pipe.camera_on and _camera_frame(sample, i, camera_every)
+                cam = camera_branch and _camera_frame(sample, i, camera_every)
                 frame = Frame.from_sample(sample)
                 if not cam:
                     frame.images = frame.depths = None  # LiDAR-only input
@@ -303,7 +307,13 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
                     rec3.last = None
                 if rec2 is not None:
                     rec2.last = None
-                tracks = pipe.step(frame)
+                # A frame without camera input is a planned gap, not bad input: it runs the LiDAR-only pipeline
+                # (camera branch off for this step), so no camera is warned about or counted as skipped.
+                pipe.camera_on = cam
+                try:
+                    tracks = pipe.step(frame)
+                finally:
+                    pipe.camera_on = camera_branch
                 last = pipe.last
                 if last is None:  # frame ignored (timestamp backwards): counted in pipe.skips
                     continue
@@ -351,7 +361,25 @@ def run_sequences(seqs: Sequence[Any], runtime_cfg: Mapping[str, Any], det3d: An
         log.info("%s: %d frames in %.1f s (%d camera frames), skips %s", seq.name, len(res.frames),
                  time.perf_counter() - t0, sum(f.camera_input for f in res.frames), res.skips or "none")
         out.append(res)
+    _log_lidar_only_frames(out, camera_branch, camera_every, camera_gap_lidar_only)
     return out
+
+
+def _log_lidar_only_frames(results: Sequence[SequenceResult], camera_branch: bool, camera_every: int,
+                           camera_gap_lidar_only: bool) -> int:
+    """Log one line for the run: how many evaluated frames had no camera input (while the camera branch is on).
+
+    Returns that number (0: nothing is logged)."""
+    total = sum(len(r.frames) for r in results)
+    n = sum(not f.camera_input for r in results for f in r.frames) if camera_branch else 0
+    if n:
+        why = "no camera images" + (f", or not a multiple of eval.camera_every={camera_every}" if camera_every > 0
+                                    else "")
+        rules = ("LiDAR-only fusion rules" if camera_gap_lidar_only
+                 else "runtime lidar_range kept: eval.camera_gap_lidar_only=false")
+        log.info("%d of %d frames had no camera input (%s): LiDAR-only input; fused = LiDAR there (%s)", n, total,
+                 why, rules)
+    return n
 
 
 # ----------------------------------------------------------------------------------------------- metrics

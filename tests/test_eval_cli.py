@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import shutil
 import subprocess
 import sys
@@ -104,6 +105,50 @@ def test_replay_reproduces_the_pipeline(smoke_data: Dict[str, Any]) -> None:
     m = compute_metrics([res], rt)
     assert m["coco_2d"]["AP50"] == pytest.approx(1.0)  # the 2D oracle is the 2D ground truth
     assert m["detection"]["rgbd"] is not None and m["detection"]["fused"] is not None
+
+
+class _DropDepth:
+    """``seq`` with the depth image of camera ``cam`` removed on frame ``frame`` (genuinely bad input)."""
+
+    def __init__(self, seq: Any, frame: int, cam: int) -> None:
+        self.seq, self.frame, self.cam = seq, frame, cam
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.seq, name)
+
+    def __len__(self) -> int:
+        return len(self.seq)
+
+    def __getitem__(self, i: int) -> Any:
+        sample = self.seq[i]
+        if i == self.frame:
+            sample.cameras[self.cam].depth_mm = None
+        return sample
+
+
+def test_lidar_only_frames_log_one_summary_line(smoke_data: Dict[str, Any], caplog: pytest.LogCaptureFixture) -> None:
+    seq = smoke_data["seqs"][0]
+    o3, o2 = _Oracle3D(seq), _Oracle2D(seq)
+    o3.queue *= 2
+    o2.queue *= 2
+    with caplog.at_level(logging.INFO):
+        res = run_sequences([seq, seq], _runtime(), o3, o2)  # 2 sequences x 4 frames, 2 of each without images
+    summary = [r for r in caplog.records if "had no camera input" in r.getMessage()]
+    assert len(summary) == 1 and summary[0].getMessage().startswith("4 of 8 frames had no camera input")
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING], [r.getMessage() for r in caplog.records]
+    assert all(r.skips == {} for r in res)  # a planned LiDAR-only frame is no pipeline skip
+    gap = [f for r in res for f in r.frames if not f.camera_input]
+    assert len(gap) == 4 and all(f.rgbd is None and "conversion" not in f.latency_ms for f in gap)
+
+    # a camera frame whose camera lacks its depth image is still warned about (and counted)
+    caplog.clear()
+    no_boxes = lambda images: [(np.zeros((0, 4)), np.zeros(0)) for _ in images]  # noqa: E731
+    with caplog.at_level(logging.INFO):
+        res = run_sequences([_DropDepth(seq, 0, 1)], _runtime(), _Oracle3D(seq), no_boxes)
+    warned = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(warned) == 1 and "'cam1': no depth image" in warned[0], warned
+    assert res[0].skips == {"missing_depth": 1}
+    assert sum("had no camera input" in r.getMessage() for r in caplog.records) == 1
 
 
 def test_ablation_rows_switch_the_fusion_rules() -> None:

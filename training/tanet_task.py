@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import cv2
@@ -270,6 +271,21 @@ class TANetPedTask(Task):
     def val_dataset(self) -> Dataset:
         # Trainer._build_data calls this on the main rank only: no collective here.
         return TANetEvalSet(self._frames("val", 1.0, all_ranks=False), self.grid, self.det.point_cloud_range)
+
+    def data_folders(self) -> Dict[str, Optional[Path]]:
+        """``kind: sim``: the simulator's train / val split folders; ``kind: robot``: ``<dataset.root>/<split>``;
+        KITTI: None (its frames come from several folders)."""
+        from configs.schema import DatasetKind
+
+        ds = self.conf.dataset
+        if ds.kind == DatasetKind.sim:
+            from datasets.sim.generate import split_root
+
+            sim = ds.simulator_config()
+            return {split: split_root(sim, split) for split in ("train", "val")}
+        if ds.kind == DatasetKind.robot:
+            return {split: Path(ds.root) / split for split in ("train", "val")}
+        return {"train": None, "val": None}
 
     def collate(self, batch: List[Dict[str, Any]]) -> Dict[str, Any]:
         return collate_items(batch)

@@ -27,11 +27,14 @@ Contract (all methods are called on every rank unless noted):
   batch) returns ``name -> HWC uint8`` arrays.
 * :meth:`Task.parameter_groups` (optional) returns optimiser parameter groups, e.g. no weight decay on
   biases and norms; default: one group with every trainable parameter.
+* :meth:`Task.data_folders` (optional, rank 0, after the datasets are built) names the folders the train / val
+  data is read from; the trainer records their data manifest hashes in ``<run folder>/data_manifest.json``.
 """
 from __future__ import annotations
 
 import abc
-from typing import Any, Dict, Iterable, List, Mapping, Tuple, Union
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 import torch
@@ -106,6 +109,11 @@ class Task(abc.ABC):
     def parameter_groups(self, model: nn.Module) -> Union[Iterable[nn.Parameter], List[Dict[str, Any]]]:
         """What the optimiser updates (``torch.optim`` ``params`` argument); default all trainable ones."""
         return [p for p in model.parameters() if p.requires_grad]
+
+    def data_folders(self) -> Dict[str, Optional[Path]]:
+        """Split (``train``, ``val``) -> the folder its data is read from, None where it is no single folder;
+        default none known (nothing is recorded)."""
+        return {}
 
 
 class DeviceLoader:

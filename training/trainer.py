@@ -242,8 +242,8 @@ class Trainer:
     Args:
         task: what to train.
         cfg: the ``trainer`` config group.
-        out_dir: the run folder (checkpoints, ``tb/``, ``metrics.json``, ``config.json``); stable across
-            reruns so that a rerun resumes.
+        out_dir: the run folder (checkpoints, ``tb/``, ``metrics.json``, ``config.json``,
+            ``data_manifest.json``); stable across reruns so that a rerun resumes.
         seed: the root seed.
         config: the whole config as a plain dict, stored in checkpoints (default: task name, seed and
             ``cfg``).
@@ -324,12 +324,51 @@ class Trainer:
 
         self.ddp_model = D.wrap_model(self.model, self.dist, self.device)
         self._build_data()
+        if self.dist.is_main:
+            self._write_data_manifest()
         if self.dist.is_main and cfg.tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
             # purge_step hides what a killed run logged after the checkpoint it is resumed from
             self.writer = SummaryWriter(log_dir=str(self.out_dir / "tb"), purge_step=self.step)
         self._ready = True
+
+    def _write_data_manifest(self) -> None:
+        """``<out_dir>/data_manifest.json``: per split (``task.data_folders()``) the folder read and its data
+        manifest hash (:func:`datasets.sim.generate.manifest_hash`; null where the data has none: KITTI, robot
+        recordings, a simulator split generated before manifests existed). Written at every setup; a resumed run
+        whose data hash changed logs a warning."""
+        folders = self.task.data_folders()
+        if not folders:
+            return
+        from datasets.sim.generate import DONE_MARKER, manifest_hash
+
+        record: Dict[str, Dict[str, Optional[str]]] = {}
+        for split, folder in sorted(folders.items()):
+            digest = None
+            if folder is not None:
+                folder = Path(folder)
+                try:
+                    digest = manifest_hash(folder)
+                except (OSError, ValueError) as exc:
+                    log.warning("%s: unreadable data manifest (%s): recorded as null", folder, exc)
+                if digest is None and (folder / DONE_MARKER).is_file():
+                    log.info("%s: simulator split without a manifest (generated before manifests existed; "
+                             "`python -m datasets.sim.generate` writes it): data hash recorded as null", folder)
+            record[split] = {"folder": None if folder is None else str(folder), "manifest_hash": digest}
+        path = self.out_dir / "data_manifest.json"
+        try:
+            old = json.loads(path.read_text()) if path.is_file() else {}
+        except (OSError, ValueError):
+            old = {}
+        changed = [s for s, r in record.items() if isinstance(old.get(s), dict) and r["manifest_hash"] is not None
+                   and old[s].get("manifest_hash") not in (None, r["manifest_hash"])]
+        if changed:
+            log.warning("%s: the data of %s changed since this run last started (manifest hash %s -> %s)", self.out_dir,
+                        ", ".join(changed), [old[s].get("manifest_hash") for s in changed],
+                        [record[s]["manifest_hash"] for s in changed])
+        atomic_write_text(json.dumps(record, indent=2, sort_keys=True) + "\n", path)
+        log.info("data manifest: %s", {s: r["manifest_hash"] for s, r in record.items()})
 
     def _existing_checkpoint(self) -> Optional[Dict[str, Any]]:
         if not self.last_path.exists():

@@ -208,6 +208,21 @@ class YoloPersonTask(Task):
                  ds.counts.as_dict())
         return ds
 
+    def data_folders(self) -> Dict[str, Optional[Path]]:
+        """The folder of each split's COCO json: ``detector.<split>_json``'s, else the simulator's split folder."""
+        out: Dict[str, Optional[Path]] = {}
+        for split in ("train", "val"):
+            given = self.det.train_json if split == "train" else self.det.val_json
+            if given:
+                out[split] = Path(given).parent
+            elif self.conf.dataset.kind == DatasetKind.sim:
+                from datasets.sim.generate import split_root
+
+                out[split] = split_root(self.conf.dataset.simulator_config(), split)
+            else:
+                out[split] = None
+        return out
+
     def train_dataset(self) -> Dataset:
         return YoloTrainDataset(self._coco("train"), self.augmenter)
 

@@ -10,11 +10,21 @@ On disk (robot format, :mod:`datasets.robot_format`)::
           mocap_calib.json              T_robot_from_lidar, helmet offset, body -> track id
           .complete                     written after the sequence's last file
         coco.json                       COCO detection labels of the split's camera images
+        manifest.json                   sha256 of every data file and one overall hash (:func:`manifest_hash`)
         DONE                            written last: the split is complete and is reused as is
 
 A split whose ``DONE`` exists is reused; otherwise its incomplete sequences (no ``.complete``) are regenerated
-and the COCO file and ``DONE`` written again. A changed configuration hashes differently (see
+and the COCO file, the manifest and ``DONE`` written again. A changed configuration hashes differently (see
 :func:`datasets.sim.config.config_hash`) and so generates into a new folder.
+
+**Determinism**: every random stream of a sequence derives from its scene seed, ``generation.seed * 10^7 +
+seed_base + index`` (:func:`sequence_specs`), never from a worker id or the order in which workers finish, and
+the split-level files are assembled in sequence order; so the data files are byte-identical for any
+``generation.workers`` (checked by ``tests/test_sim_manifest.py``). Only the markers ``.complete`` and ``DONE``
+differ between runs (they hold wall / CPU timings), which is why the manifest leaves them out. A reused split
+keeps its manifest; one generated before manifests existed gets it written when :func:`generate_split` reuses it
+(e.g. ``python -m datasets.sim.generate``); readers (:func:`load_split`, :func:`manifest_hash` unless
+``create=True``) never hash.
 
 CLI::
 
@@ -25,6 +35,7 @@ CLI::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import multiprocessing as mp
@@ -46,13 +57,19 @@ from .simulator import SequenceSimulator, SimFrame
 
 __all__ = ["SequenceSpec", "sequence_specs", "dataset_root", "split_root", "is_split_complete", "generate_split",
            "generate", "iter_sequence", "iter_split", "iter_samples", "load_split", "load_frame", "coco_from_samples",
-           "estimate_build_time", "main"]
+           "estimate_build_time", "file_hashes", "write_manifest", "read_manifest", "manifest_hash",
+           "verify_manifest", "main"]
 
 log = logging.getLogger(__name__)
 
 DONE_MARKER = "DONE"
 SEQ_MARKER = ".complete"
 COCO_FILE = "coco.json"
+MANIFEST_FILE = "manifest.json"
+MANIFEST_VERSION = 1
+#: Files of a split folder the manifest leaves out: the markers (they hold timings) and the manifest itself
+#: (and its temporary files, ``manifest.json.<pid>.tmp``).
+MANIFEST_EXCLUDE = (DONE_MARKER, SEQ_MARKER, MANIFEST_FILE)
 
 
 @dataclass(frozen=True)
@@ -178,6 +195,109 @@ def _coco_records(sample: Sample, seq_name: str) -> list[dict[str, Any]]:
     return recs
 
 
+# --------------------------------------------------------------------------------------- manifest ----
+
+
+def _sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _excluded(name: str) -> bool:
+    return name in MANIFEST_EXCLUDE or (name.startswith(MANIFEST_FILE + ".") and name.endswith(".tmp"))
+
+
+def file_hashes(folder: str | Path) -> dict[str, str]:
+    """``relative posix path -> sha256 hex`` of every file under ``folder`` (sorted by path), without the
+    markers and the manifest (:data:`MANIFEST_EXCLUDE`)."""
+    folder = Path(folder)
+    files = (p for p in folder.rglob("*") if p.is_file() and not _excluded(p.name))
+    return {rel: _sha256_file(folder / rel) for rel in sorted(p.relative_to(folder).as_posix() for p in files)}
+
+
+def _digest(files: dict[str, str]) -> str:
+    """The overall hash: sha256 of the canonical JSON of the ``path -> sha256`` map (sorted keys, no spaces)."""
+    return hashlib.sha256(json.dumps(files, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def write_manifest(folder: str | Path) -> dict[str, Any]:
+    """Hash every data file of ``folder`` (a split folder) and write ``folder/manifest.json`` atomically.
+
+    The manifest holds ``files`` (relative path -> sha256, sorted) and ``hash``, the sha256 of the canonical JSON
+    of ``files`` (:func:`manifest_hash`); returns it.
+    """
+    folder = Path(folder)
+    files = file_hashes(folder)
+    manifest = {"version": MANIFEST_VERSION, "algorithm": "sha256", "excluded": sorted(MANIFEST_EXCLUDE),
+                "hash": _digest(files), "files": files}
+    tmp = folder / f"{MANIFEST_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, folder / MANIFEST_FILE)
+    return manifest
+
+
+def read_manifest(folder: str | Path) -> dict[str, Any] | None:
+    """``folder/manifest.json`` as a dict, or None when there is none.
+
+    Raises:
+        ValueError: the manifest is not valid JSON or its ``hash`` does not match its ``files`` (edited by hand).
+    """
+    path = Path(folder) / MANIFEST_FILE
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+        files, recorded = manifest["files"], manifest["hash"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a data manifest ({exc})") from None
+    if _digest(files) != recorded:
+        raise ValueError(f"{path}: its hash {recorded} does not match its file list (edited by hand?)")
+    return manifest
+
+
+def manifest_hash(folder: str | Path, create: bool = False) -> str | None:
+    """The overall data hash of ``folder`` (a simulator split folder): the ``hash`` of its ``manifest.json``.
+
+    None when the folder has no manifest (not simulator data, e.g. KITTI or robot recordings; or a split written
+    before manifests existed). ``create``: write the missing manifest first when ``folder`` is a complete split
+    (its ``DONE`` marker exists). Raises ValueError for a manifest that does not match its own file list.
+    """
+    folder = Path(folder)
+    if create and not (folder / MANIFEST_FILE).is_file() and (folder / DONE_MARKER).is_file():
+        _ensure_manifest(folder)
+    manifest = read_manifest(folder)
+    return None if manifest is None else str(manifest["hash"])
+
+
+def verify_manifest(folder: str | Path) -> list[str]:
+    """Re-hash the files of ``folder`` against its manifest: the relative paths that changed, appeared or
+    disappeared (sorted; empty: the data is what the manifest describes).
+
+    Raises:
+        FileNotFoundError: ``folder`` has no manifest.
+    """
+    manifest = read_manifest(folder)
+    if manifest is None:
+        raise FileNotFoundError(f"{Path(folder) / MANIFEST_FILE}: no manifest")
+    now, then = file_hashes(folder), manifest["files"]
+    return sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
+
+
+def _ensure_manifest(root: Path) -> None:
+    """Write the manifest of a complete split generated before manifests existed (a read-only folder is left
+    as it is, with a warning)."""
+    if (root / MANIFEST_FILE).is_file():
+        return
+    log.info("%s has no %s (generated before manifests existed): hashing its files", root, MANIFEST_FILE)
+    try:
+        write_manifest(root)
+    except OSError as exc:
+        log.warning("%s: cannot write %s (%s): its data hash is unknown", root, MANIFEST_FILE, exc)
+
+
 # ------------------------------------------------------------------------------------------- disk ----
 
 
@@ -274,9 +394,11 @@ def generate_split(cfg: SimConfig, split: str, force: bool = False) -> Path:
     root = split_root(cfg, split)
     if is_split_complete(cfg, split) and not force:
         log.info("reusing %s", root)
+        _ensure_manifest(root)  # an existing manifest is kept as is
         return root
     root.mkdir(parents=True, exist_ok=True)
     (root / DONE_MARKER).unlink(missing_ok=True)
+    (root / MANIFEST_FILE).unlink(missing_ok=True)  # rewritten from the files once the split is complete
     cfg_file = dataset_root(cfg) / "config.json"
     if not cfg_file.is_file():
         cfg_file.write_text(json.dumps(config_to_dict(cfg), indent=2))
@@ -311,11 +433,13 @@ def generate_split(cfg: SimConfig, split: str, force: bool = False) -> Path:
         for s in specs:
             records.extend(results[s.name]["records"] if s.name in results else done_records[s.name])
         (root / COCO_FILE).write_text(json.dumps(coco_from_samples(records)))
+    manifest = write_manifest(root)
     stats = {"split": split, "sequences": len(specs), "frames": sum(s.frames for s in specs),
              "generated_sequences": len(todo), "seconds": time.perf_counter() - t0,
              "camera_frames": sum(r["camera_frames"] for r in results.values()),
              "cpu_seconds": sum(r["cpu_seconds"] for r in results.values()),
-             "labels_3d": sum(r["labels"] for r in results.values()), "config_hash": config_hash(cfg)}
+             "labels_3d": sum(r["labels"] for r in results.values()), "config_hash": config_hash(cfg),
+             "manifest_hash": manifest["hash"], "manifest_files": len(manifest["files"])}
     (root / DONE_MARKER).write_text(json.dumps(stats, indent=2))
     log.info("split %s done in %.1f s: %s", split, stats["seconds"], stats)
     return root
@@ -328,7 +452,8 @@ def generate(cfg: SimConfig | None = None, splits: list[str] | None = None, forc
 
 
 def load_split(cfg: SimConfig, split: str, generate_missing: bool = True, **reader_kw: Any) -> list[RobotSequence]:
-    """Readers for every sequence of ``split`` (generated first when missing and ``generate_missing``)."""
+    """Readers for every sequence of ``split`` (generated first when missing and ``generate_missing``). A complete
+    split is only read: one without a manifest gets it from :func:`generate_split` (the CLI), not here."""
     if not is_split_complete(cfg, split):
         if not generate_missing:
             raise FileNotFoundError(f"{split_root(cfg, split)}: split not generated (no {DONE_MARKER})")
@@ -391,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
     paths = generate(cfg, args.splits, force=args.force)
     log.info("dataset at %s (%.1f s)", dataset_root(cfg), time.perf_counter() - t0)
     for split, p in paths.items():
-        log.info("  %s: %s", split, p)
+        log.info("  %s: %s (data manifest hash %s)", split, p, manifest_hash(p))
     return 0
 
 
