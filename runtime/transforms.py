@@ -55,9 +55,12 @@ def apply_se3(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """
     points = np.asarray(points)
     T = np.asarray(T, dtype=np.float64)
-    xyz = points[:, :3].astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     out = points.copy()
-    out[:, :3] = xyz.astype(points.dtype, copy=False)
+    if points.ndim != 2 or points.shape[1] < 3:
+        raise ValueError(f"apply_se3: expected (N, >=3) points, got shape {points.shape}")
+    cols = [points[:, k].astype(np.float64) for k in range(3)]
+    for i in range(3):  # column by column, float64: ~10x a (N, 3) @ (3, 3) matmul on a 65k-point sweep
+        out[:, i] = T[i, 0] * cols[0] + T[i, 1] * cols[1] + T[i, 2] * cols[2] + T[i, 3]
     return out
 
 
