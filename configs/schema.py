@@ -760,6 +760,10 @@ class TrainerConfig:
     #: bfloat16 autocast of the training forward on the CPU (no gradient scaling); 2-3x faster on CPUs with
     #: AMX / AVX512-BF16 (a warning on others, where it is slower); ignored on CUDA. Evaluation stays float32.
     cpu_bf16: bool = False
+    #: Keep the model's 4-D weights in channels-last memory format (NHWC), oneDNN's fast layout for image
+    #: convolutions on the CPU (YOLOv4-tiny, batch 8 at 416 px with ``cpu_bf16``: forward + backward 447 -> 312 ms).
+    #: No effect on what is learnt; checkpoints load either way.
+    channels_last: bool = False
     #: Exponential moving average of the weights (:mod:`training.ema`), which is then what evaluation,
     #: ``best.pt`` selection and export use: its asymptotic decay in [0, 1) (the average spans about
     #: ``1 / (1 - ema_decay)`` steps); 0 turns it off (the raw weights are evaluated and exported).

@@ -6,7 +6,8 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 __all__ = ["render", "summary_table", "fmt"]
 
-_DET_ROWS = (("lidar", "LiDAR (TANet-ped)", "all frames"), ("rgbd", "RGB-D (YOLO + conversion)", "camera frames"),
+_DET_ROWS = (("lidar", "LiDAR (TANet-ped)", "all frames"), ("lidar_camera_frames", "LiDAR (TANet-ped)", "camera frames"),
+             ("rgbd", "RGB-D (YOLO + conversion)", "camera frames"),
              ("fused", "Fused", "camera frames"), ("fused_all_frames", "Fused", "all frames"),
              ("tracks", "Tracked boxes", "all frames"))
 

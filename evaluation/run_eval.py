@@ -574,6 +574,9 @@ def compute_metrics(results: Sequence[SequenceResult], runtime_cfg: Mapping[str,
     has_cam = any(f.camera_input for r in lab for f in r.frames)
     det = {
         "lidar": detection_pr(results, lambda f: f.lidar, False, "lidar") if has_lidar else None,
+        # the same LiDAR boxes scored on the camera frames only: the baseline that fusion must beat there
+        "lidar_camera_frames": (detection_pr(results, lambda f: f.lidar, True, "lidar (camera frames)")
+                                if has_lidar and has_cam else None),
         "rgbd": detection_pr(results, lambda f: f.rgbd, True, "rgbd") if has_cam else None,
         "fused": detection_pr(results, lambda f: f.fused, has_cam, "fused"),
         "fused_all_frames": detection_pr(results, lambda f: f.fused, False, "fused (all frames)"),

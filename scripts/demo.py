@@ -4,15 +4,19 @@ Stages (each one the command a user would type; outputs under ``--out``, default
 
 1. simulate a short sequence of the default rig (OS1-64 + five D455) in memory and save a picture of one frame
    (``sim_frame.png``: bird's-eye view with 3D boxes and track ids, the five camera images with 2D boxes);
-2. ``python train.py detector=tanet_ped trainer=smoke`` (generates the tiny simulated dataset on first use,
-   trains a few steps, evaluates, writes a checkpoint and TensorBoard events);
-3. the same for the camera detector, ``python train.py detector=yolo_person_tiny trainer=smoke``;
-4. ``python export.py`` (ONNX models with their metadata, parity-checked against PyTorch);
-5. ``python eval.py split=test`` on the first ``--eval-frames`` frames of each simulated test sequence through the
-   torch-free ``runtime.Pipeline`` (metrics.json, report.md, figures), and prints its summary table.
+2. generate the demo's simulated dataset (``dataset=sim_demo``: the default rig and scenes, fewer and shorter
+   sequences; cached under ``data_cache/sim/<hash>/`` with a manifest of file hashes);
+3. ``python train.py detector=tanet_ped trainer=tanet_cpu dataset=sim_demo trainer.steps=<--tanet-steps>``: the
+   fast CPU preset, shortened (evaluated once, at the end, on the demo's val split);
+4. the same for the camera detector, ``detector=yolo_person_tiny trainer=yolo_cpu``, ``--yolo-steps`` steps at a
+   ``--yolo-size`` px input (320: 0.6x the work of the preset's 416, and the exported model runs at 320);
+5. ``python export.py`` (ONNX models with their metadata, parity-checked against PyTorch);
+6. ``python eval.py split=test dataset=sim_demo`` through the torch-free ``runtime.Pipeline`` (metrics.json,
+   report.md, figures), and prints its summary table.
 
-The smoke-trained models are a plumbing check, not detectors: expect recall near 0. The full CPU presets
-(``trainer=tanet_cpu``, ``trainer=yolo_cpu``, see README) train models that detect.
+These are detectors that find people, not smoke models (measured figures: README, "Main job"); the smoke
+presets (``trainer=smoke``) stay for the tests. ``--quick`` trains the smoke presets instead (a plumbing check in
+about a minute; expect recall near 0).
 
 A JSON summary (``summary.json``) lists each stage with its wall time and result. Exit status 0 only when
 every stage succeeded.
@@ -32,6 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 log = logging.getLogger("demo")
+
+#: The simulated dataset the full demo generates and trains on (configs/dataset/sim_demo.yaml).
+DEMO_DATASET = "sim_demo"
 
 
 def stage_simulate(out: Path, seed: int, frames: int) -> Dict[str, Any]:
@@ -72,10 +79,21 @@ def _final_metrics(log_file: Path) -> Dict[str, Any]:
     return {}
 
 
-def stage_train(out: Path, detector: str) -> Dict[str, Any]:
-    """``train.py detector=<detector> trainer=smoke`` with its outputs under ``out``."""
+def stage_generate(dataset: str) -> Dict[str, Any]:
+    """Generate (or reuse) every split of ``dataset=<dataset>``; their folders and manifest hashes."""
+    import configs
+    from datasets.sim.generate import generate, manifest_hash
+
+    conf = configs.to_dataclass(configs.compose_config([f"dataset={dataset}"]))
+    folders = generate(conf.dataset.simulator_config())
+    return {split: {"folder": str(path), "manifest_hash": manifest_hash(path)} for split, path in folders.items()}
+
+
+def stage_train(out: Path, detector: str, trainer: str, extra: List[str]) -> Dict[str, Any]:
+    """``train.py detector=<detector> trainer=<trainer> <extra>`` with its outputs under ``out``."""
     log_file = out / f"train_{detector}.log"
-    res = _run([sys.executable, "train.py", f"detector={detector}", "trainer=smoke", f"work_dir={out}"], log_file)
+    res = _run([sys.executable, "train.py", f"detector={detector}", f"trainer={trainer}", f"work_dir={out}", *extra],
+               log_file)
     res["final_metrics"] = _final_metrics(log_file)
     ckpts = sorted((out / "train" / detector).glob("*/last.pt"))
     if not ckpts:
@@ -84,10 +102,11 @@ def stage_train(out: Path, detector: str) -> Dict[str, Any]:
     return res
 
 
-def stage_eval(out: Path, frames: int) -> Dict[str, Any]:
+def stage_eval(out: Path, dataset: List[str], frames: int) -> Dict[str, Any]:
     """``eval.py split=test`` on the exported models; echoes the report's summary to the log."""
     log_file = out / "eval.log"
-    res = _run([sys.executable, "eval.py", "split=test", f"work_dir={out}", f"eval.max_frames={frames}"], log_file)
+    res = _run([sys.executable, "eval.py", "split=test", f"work_dir={out}", f"eval.max_frames={frames}", *dataset],
+               log_file)
     metrics = out / "eval" / "test" / "metrics.json"
     if not metrics.exists():
         raise RuntimeError(f"eval.py wrote no {metrics}")
@@ -105,19 +124,37 @@ def main(argv: List[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "outputs" / "demo"))
     ap.add_argument("--seed", type=int, default=3_000_017, help="scene seed of the simulated sequence")
     ap.add_argument("--frames", type=int, default=12)
-    ap.add_argument("--eval-frames", type=int, default=40, help="frames per test sequence for eval.py")
+    ap.add_argument("--eval-frames", type=int, default=0,
+                    help="frames per test sequence for eval.py (0: all; --quick: 40)")
+    ap.add_argument("--tanet-steps", type=int, default=2000)
+    ap.add_argument("--yolo-steps", type=int, default=1200)
+    ap.add_argument("--yolo-size", type=int, default=320, help="YOLO input size (px) for the demo's short run")
+    ap.add_argument("--quick", action="store_true", help="smoke presets on the tiny dataset (plumbing check)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
 
     stages: List[tuple[str, Callable[[], Dict[str, Any]]]] = [
-        ("simulate_and_render", lambda: stage_simulate(out, args.seed, args.frames)),
-        ("train_tanet_ped_smoke", lambda: stage_train(out, "tanet_ped")),
-        ("train_yolo_tiny_smoke", lambda: stage_train(out, "yolo_person_tiny")),
-    ]
-    stages.append(("export", lambda: _run([sys.executable, "export.py", f"work_dir={out}"], out / "export.log")))
-    stages.append(("eval_test", lambda: stage_eval(out, args.eval_frames)))
+        ("simulate_and_render", lambda: stage_simulate(out, args.seed, args.frames))]
+    if args.quick:
+        dataset: List[str] = []
+        stages += [("train_tanet_ped_smoke", lambda: stage_train(out, "tanet_ped", "smoke", [])),
+                   ("train_yolo_tiny_smoke", lambda: stage_train(out, "yolo_person_tiny", "smoke", []))]
+        eval_frames = args.eval_frames or 40
+    else:
+        dataset = [f"dataset={DEMO_DATASET}"]
+        short = {"tanet": [f"trainer.steps={args.tanet_steps}", f"trainer.eval_every={args.tanet_steps}"],
+                 "yolo": [f"trainer.steps={args.yolo_steps}", f"trainer.eval_every={args.yolo_steps}",
+                          f"detector.input_size={args.yolo_size}"]}
+        stages += [("generate_data", lambda: stage_generate(DEMO_DATASET)),
+                   ("train_tanet_ped", lambda: stage_train(out, "tanet_ped", "tanet_cpu", dataset + short["tanet"])),
+                   ("train_yolo_tiny", lambda: stage_train(out, "yolo_person_tiny", "yolo_cpu",
+                                                           dataset + short["yolo"]))]
+        eval_frames = args.eval_frames
+    stages.append(("export", lambda: _run([sys.executable, "export.py", f"work_dir={out}", *dataset],
+                                          out / "export.log")))
+    stages.append(("eval_test", lambda: stage_eval(out, dataset, eval_frames)))
     summary: Dict[str, Any] = {}
     ok = True
     for name, fn in stages:

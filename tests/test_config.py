@@ -152,7 +152,9 @@ def test_tanet_cpu_preset_narrows_tanet_only():
     assert conf.trainer.num_threads == 1  # one intra-op thread beside the DataLoader worker on two cores
     over = configs.to_dataclass(configs.compose_config(["trainer=tanet_cpu", "detector.arch.num_filters=[8,8,8]"]))
     assert over.detector.arch.num_filters == [8, 8, 8]  # the command line wins over the preset
-    _fails_naming(["detector=yolo_person", "trainer=tanet_cpu"], "detector.arch")
+    assert conf.detector.max_points_per_pillar == 32 and conf.detector.arch.layer_strides == [2, 2, 1]
+    # TANet-only keys: with another detector composition fails naming the first of them
+    _fails_naming(["detector=yolo_person", "trainer=tanet_cpu"], "detector.max_points_per_pillar")
 
 
 def test_sim_overrides_fail_naming_the_key():
@@ -283,7 +285,7 @@ def test_unknown_option_lists_the_valid_ones():
 
 
 @pytest.mark.parametrize("group, expected", [
-    ("dataset", ["kitti_agv", "robot", "sim", "sim_smoke"]),
+    ("dataset", ["kitti_agv", "robot", "sim", "sim_demo", "sim_smoke"]),
     ("detector", ["tanet_ped", "yolo_person", "yolo_person_tiny"]),
     ("trainer", ["cpu", "default", "smoke", "tanet_cpu", "yolo_cpu"]),
     ("runtime", ["default"]),

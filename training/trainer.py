@@ -301,6 +301,8 @@ class Trainer:
         log.info("torch intra-op threads: %d (trainer.num_threads=%d)", torch.get_num_threads(), cfg.num_threads)
         seed_everything(self.seed + self.dist.rank)
         self.model: nn.Module = self.task.build_model().to(self.device)
+        if cfg.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
         self.ema = ModelEMA(self.model, cfg.ema_decay, cfg.ema_ramp_steps) if cfg.ema_decay > 0 else None
         oc = cfg.one_cycle
         self.optimizer = torch.optim.AdamW(self.task.parameter_groups(self.model), lr=cfg.lr,

@@ -1,11 +1,14 @@
 # @package _global_
-# TANet-ped on a 2-core CPU (target: under an hour, val +-10 m AP3D@0.25 >= 0.85 and @0.50 >= 0.60). Measured
-# 2026-12-15 alone on the machine, simulator val split, +-10 m RoI: 6000 steps in 44 min 01 s (2.3-2.7 steps/s,
-# two evaluations of 71 s and 82 s included) -> AP3D@0.25 0.900, @0.50 0.714 (0.782 / 0.451 at step 3000).
-# The speed needs num_threads 1 and the trainer's one-BLAS-thread DataLoader workers: with OpenBLAS spinning in the
-# worker the same run fell from 2.0 to 1.4 steps/s after its first pass (~64 min projected), and with two OpenMP
-# threads as well (earlier runs) it went at 1.5-1.7 steps/s.
+# TANet-ped on a 2-core CPU in under 15 minutes (target: val +-10 m AP3D@0.25 >= 0.85 and @0.50 >= 0.60).
 #   python train.py detector=tanet_ped trainer=tanet_cpu
+# What makes it fast (profile: docs/training.md, bench/bench_train_step.py):
+# * output stride 2 (layer_strides [2, 2, 1], upsample_strides [1, 2, 2]): the heads, PSA and the target
+#   assignment run on a 50 x 50 map (5 000 anchors, 0.4 m apart) instead of 100 x 100 (20 000) -- PointPillars'
+#   0.32 m anchor spacing for KITTI pedestrians is of the same order;
+# * at most 32 points per pillar (PointPillars' value; the paper's TANet keeps 100): 62 % of the points of a
+#   training sweep, the dense near-range pillars thinned;
+# * one intra-op thread beside the one DataLoader worker (two OpenMP threads spin against the worker on two
+#   cores; with OpenBLAS spinning in the worker the old preset fell from 2.0 to 1.4 steps/s).
 # A trainer option that also narrows the network (TANet-ped only: with another detector `detector.arch` is an
 # unknown key and composition fails). Command-line overrides still win, e.g. detector.arch.num_filters=[...].
 # Fields: TrainerConfig and TANetPedConfig in configs/schema.py (docs/config.md).
@@ -14,20 +17,27 @@ defaults:
   - _self_
 
 trainer:
-  steps: 6000
-  eval_every: 3000
+  steps: 4400
+  eval_every: 4400
   ckpt_every: 500
   log_every: 50
   num_workers: 1
-  # One intra-op thread beside the one DataLoader worker (two OpenMP threads spin against the worker on two cores).
   num_threads: 1
   device: cpu
 
 detector:
+  max_points_per_pillar: 32
+  # With anchors 0.4 m apart only 25 % of the simulator's val pedestrians have an anchor at BEV IoU >= 0.5
+  # (0.35 per box on average; at stride 1: 57 %, 1.5), so the positives are SECOND's pedestrian thresholds
+  # (0.35 / 0.2: 1.9 anchors per box, as many as stride 1 gets at 0.5).
+  matched_threshold: 0.35
+  unmatched_threshold: 0.2
   arch:
     ta_boost_channels: 16
     pillar_channels: 16
     layer_nums: [1, 2, 2]
+    layer_strides: [2, 2, 1]
     num_filters: [16, 32, 64]
+    upsample_strides: [1, 2, 2]
     upsample_filters: 32
     psa_reduce_channels: 8
