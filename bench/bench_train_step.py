@@ -56,6 +56,8 @@ def main() -> None:
     np.random.seed(conf.seed)
     task = build_task(conf)
     model = task.build_model().train()
+    if getattr(tcfg, "channels_last", False):  # as the trainer does (the field is absent in older checkouts)
+        model = model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.AdamW(task.parameter_groups(model), lr=tcfg.lr, weight_decay=tcfg.weight_decay)  # as Trainer
     dataset = task.train_dataset()
     stages: Dict[str, List[float]] = {k: [] for k in ("data", "collate", "forward", "loss", "backward", "optimizer",
@@ -96,7 +98,7 @@ def main() -> None:
     med = {f"{k}_ms": round(statistics.median(v), 2) for k, v in stages.items()}
     print(json.dumps({"overrides": args.overrides, **med, "steps_per_s": round(1e3 / med["step_ms"], 3),
                       "batch_size": tcfg.batch_size, "num_threads": torch.get_num_threads(),
-                      "cpu_bf16": tcfg.cpu_bf16, "steps": args.steps, "torch": torch.__version__,
+                      "cpu_bf16": tcfg.cpu_bf16, "channels_last": bool(getattr(tcfg, "channels_last", False)), "steps": args.steps, "torch": torch.__version__,
                       "python": platform.python_version()}))
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import re
 import subprocess
 import sys
 import time
@@ -60,11 +61,25 @@ def stage_simulate(out: Path, seed: int, frames: int) -> Dict[str, Any]:
             "boxes2d": int(n_2d), "max_people_in_a_frame": int(people)}
 
 
+#: Lines of a stage's output echoed to the console: every ``_ECHO_EVERY``-th training step, evaluations,
+#: the final metrics and errors (everything goes to the stage's log file).
+_ECHO = re.compile(r"\] - step (\d+)/\d+|eval at step|final metrics|Error|Traceback")
+_ECHO_EVERY = 200
+
+
 def _run(cmd: List[str], log_file: Path) -> Dict[str, Any]:
-    """Run ``cmd`` in the repository root; its output goes to ``log_file``; raise when it fails."""
+    """Run ``cmd`` in the repository root; its output goes to ``log_file`` (progress lines also to the
+    console, shortened); raise when it fails."""
     log.info("$ %s", " ".join(cmd))
-    with open(log_file, "w") as fh:
-        rc = subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT).returncode
+    with open(log_file, "w") as fh, subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                                     text=True, bufsize=1) as proc:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            fh.write(line)
+            m = _ECHO.search(line)
+            if m and (m.group(1) is None or int(m.group(1)) % _ECHO_EVERY == 0):
+                log.info("  %s", line.rstrip()[:160])
+        rc = proc.wait()
     if rc != 0:
         tail = log_file.read_text().splitlines()[-20:]
         raise RuntimeError(f"{' '.join(cmd)} exited with {rc}; last lines of {log_file}:\n" + "\n".join(tail))
