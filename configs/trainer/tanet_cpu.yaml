@@ -1,6 +1,10 @@
 # @package _global_
-# TANet-ped on a 2-core CPU in under 15 minutes (target: val +-10 m AP3D@0.25 >= 0.85 and @0.50 >= 0.60).
+# TANet-ped on a 2-core CPU in under 15 minutes (target: val +-10 m AP3D@0.25 >= 0.85 and @0.50 >= 0.60, not met).
 #   python train.py detector=tanet_ped trainer=tanet_cpu
+# Measured 2026-12-17 alone on the machine from step 0: 4400 steps in 11 min 59 s (5.4-6.9 steps/s, one evaluation
+# of 27 s), val AP3D@0.25 0.796, @0.50 0.429, APBEV 0.798 / 0.529; the test split AP3D 0.847 / 0.469.
+# The earlier preset (stride 1, 100 points per pillar, IoU 0.5 / 0.35, 6000 steps: 44 min) reached 0.900 / 0.714;
+# docs/training.md gives its overrides and the profile.
 # What makes it fast (profile: docs/training.md, bench/bench_train_step.py):
 # * output stride 2 (layer_strides [2, 2, 1], upsample_strides [1, 2, 2]): the heads, PSA and the target
 #   assignment run on a 50 x 50 map (5 000 anchors, 0.4 m apart) instead of 100 x 100 (20 000) -- PointPillars'

@@ -1,16 +1,15 @@
 # @package _global_
-# YOLOv4-tiny person detector on a 2-core CPU in under 15 minutes (target: simulator val AP50 >= 0.70):
+# YOLOv4-tiny person detector on a 2-core CPU in under 15 minutes (target: simulator val AP50 >= 0.70, not met):
 #   python train.py detector=yolo_person_tiny trainer=yolo_cpu
-# What makes it fast (profile: docs/training.md, bench/bench_train_step.py):
-# * 320 px network input (detector.input_size; the default is 416): 0.59x the pixels, and the exported model runs
-#   at 320 on the robot as well (the simulator's val people are 123 px tall at the median in the 640 x 480
-#   images, ~61 px at 320);
-# * channels-last weights with bfloat16 autocast (oneDNN's AMX path): forward + backward of a batch of 8 at 416 px
-#   447 -> 312 ms;
-# * the decoded training images cached in memory (yolo_person_tiny.yaml's cache_images_gb).
-# Before (4200 steps at 416 px, NCHW, measured 2026-12-15): 43 min 26 s, val AP50 0.721.
-# A trainer option that also sets the detector's input size (YOLO only: with TANet `detector.input_size` is an
-# unknown key and composition fails). Fields: TrainerConfig and YoloPersonConfig in configs/schema.py.
+# Measured 2026-12-17 alone on the machine from step 0: 1900 steps in 13 min 50 s (2.3-2.6 steps/s, two
+# evaluations of ~15 s), val (300 images) AP50 0.662, AP 0.339, AP small / medium / large 0.039 / 0.349 / 0.531
+# (0.618 at step 950); the test split's 600 images AP50 0.713. docs/training.md has the profile and the other runs.
+# What makes it fast: channels-last weights with bfloat16 autocast (oneDNN's AMX path; forward + backward of a batch
+# of 8 at 416 px 447 -> 312 ms) and the decoded training images cached in memory (yolo_person_tiny.yaml).
+# Before (4200 steps, NCHW, measured 2026-12-15): 43 min 26 s, val AP50 0.721 (trainer.steps=4200
+# trainer.eval_every=1050 gives that run's schedule). Training at 320 px (detector.input_size=320) was not faster
+# per AP: 3000 steps in 15 min 49 s, AP50 0.634.
+# Fields: TrainerConfig in configs/schema.py (docs/config.md).
 defaults:
   - /schema/trainer/base@trainer
   - _self_
