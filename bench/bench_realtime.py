@@ -19,6 +19,8 @@ timed).
 * ``fp32_async``, ``int8_async``: the camera branch on its own worker (``camera_mode: async``), one onnxruntime
   thread per session (LiDAR in the stepping thread, cameras on the worker: one core each);
 * ``int8_async_rr``: as ``int8_async`` with ``camera_policy: round_robin``, ``--cameras-per-sweep`` cameras;
+* ``int8_async_age3``: as ``int8_async`` with ``camera_max_age: 0.3`` (three sweeps): a five-camera cycle that
+  takes longer than a sweep is fused instead of being too old (its boxes moved to the sweep with the pose);
 * ``mixed_async``: TANet-ped FP32 + YOLO INT8, async; ``mixed_async_cam2``: the same with the camera model on two
   threads that do not spin (it can use the LiDAR core while the LiDAR waits for its next sweep).
 
@@ -108,6 +110,10 @@ ROWS: dict[str, dict[str, Any]] = {
     "mixed_async": {"variant": None, "overrides": {"pipeline": {"camera_mode": "async"},
                                                    "onnx": {"intra_op_threads": 1, "variant_lidar": "fp32",
                                                             "variant_camera": "int8"}}},
+    # INT8 asynchronous with camera results accepted up to three sweeps old (moved to the sweep by the pose):
+    # with all five cameras a cycle takes longer than one sweep, so the default age limit fuses none of them
+    "int8_async_age3": {"variant": "int8", "overrides": {"pipeline": {"camera_mode": "async", "camera_max_age": 0.3},
+                                                         "onnx": {"intra_op_threads": 1}}},
     "mixed_async_cam2": {"variant": None, "overrides": {"pipeline": {"camera_mode": "async"},
                                                         "onnx": {"intra_op_threads": 1, "camera_intra_op_threads": 2,
                                                                  "allow_spinning": False, "variant_lidar": "fp32",

@@ -14,7 +14,8 @@
   ``lidar_input_reference_ms`` = ``clean_points`` + :func:`runtime.detector3d.pillar_inputs` (the same result
   with fresh arrays, the path before the buffers).
 * ``decode_nms_ms``: :func:`runtime.detector3d.decode_tanet_outputs` (coarse + fine decoding, direction, top-k,
-  rotated NMS) on both heads' outputs with the sparse logits; ``decode_nms_saturated_ms`` with the saturated ones.
+  rotated NMS) on both heads' outputs with the sparse logits; ``decode_nms_saturated_ms`` with the saturated ones;
+  ``decode_nms_stride2_ms`` the sparse case on the 50 x 50 x 2 anchors of the ``tanet_cpu`` preset (stride 2).
 
 Grid, anchor and thresholds come from ``configs.schema.TANetPedConfig`` defaults; ``pre_nms_top_k``,
 ``max_detections`` and ``dir_offset`` are not in the schema yet and are set here (see ``_BENCH_ONLY``).
@@ -111,8 +112,13 @@ def main() -> None:
     heads = {s: _two_heads(rng, len(anchors), m) for s, m in (("sparse", -4.0), ("saturated", 0.0))}
     dec_ms = _median_ms(lambda: decode_tanet_outputs(heads["sparse"], anchors, params), args.repeats)
     dec_sat_ms = _median_ms(lambda: decode_tanet_outputs(heads["saturated"], anchors, params), args.repeats)
+    # the trainer=tanet_cpu preset's output stride 2: 50 x 50 x 2 anchors, the same logit distribution
+    anchors2 = make_anchors(grid, spec, stride=2).reshape(-1, 7)
+    heads2 = _two_heads(rng, len(anchors2), -4.0)
+    dec2_ms = _median_ms(lambda: decode_tanet_outputs(heads2, anchors2, params), args.repeats)
     print(json.dumps({
         **lidar, "decode_nms_ms": round(dec_ms, 3), "decode_nms_saturated_ms": round(dec_sat_ms, 3),
+        "decode_nms_stride2_ms": round(dec2_ms, 3), "anchors_stride2": len(anchors2),
         "voxelize_decorate_ms": round(vox_ms, 3),
         "voxelize_ms": round(vox_only_ms, 3), "decorate_ms": round(dec_only_ms, 3),
         "postprocess_3d_ms": round(post_ms, 3),

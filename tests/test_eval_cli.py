@@ -245,7 +245,11 @@ def test_eval_cli_on_the_smoke_split(export_dir: Path, smoke_data: Dict[str, Any
     m = json.loads((out / "metrics.json").read_text())
     assert METRIC_KEYS <= set(m)
     assert m["input"]["frames"] == 3 and m["input"]["camera_frames"] == 2
-    assert {"lidar", "rgbd", "fused", "tracks"} <= set(m["detection"])
+    assert {"lidar", "lidar_camera_frames", "rgbd", "fused", "tracks"} <= set(m["detection"])
+    # the LiDAR row on the camera frames scores the ground truth of the fused row (the camera frames), a subset of
+    # the all-frames LiDAR row's
+    gt = {k: m["detection"][k]["results"]["iou0.25/roi10"]["num_gt"] for k in ("lidar", "lidar_camera_frames", "fused")}
+    assert gt["lidar_camera_frames"] == gt["fused"] <= gt["lidar"], gt
     assert {"iou0.25/roi5", "iou0.50/roi10"} <= set(m["detection"]["lidar"]["results"])
     assert "ap3d@0.50/roi10" in m["ap_lidar"] and "AP50" in m["coco_2d"] and "sAMOTA" in m["tracking"]
     assert {"det3d", "det2d", "conversion", "fusion_tracking"} <= set(m["latency_ms"])
@@ -256,7 +260,7 @@ def test_eval_cli_on_the_smoke_split(export_dir: Path, smoke_data: Dict[str, Any
     for png in ("pr_curves_lidar.png", "bev_frame.png", "trajectories.png", "latency.png"):
         assert (out / png).stat().st_size > 1000, png
         assert f"]({png})" in report
-    assert "thesis LiDAR" in res.stdout  # the summary table
+    assert "thesis LiDAR" in res.stdout and "LiDAR (TANet-ped) (camera frames)" in res.stdout  # the summary table
 
 
 def test_eval_cli_surfaces_broken_and_unlabelled_sequences(export_dir: Path, smoke_data: Dict[str, Any],
