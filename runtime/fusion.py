@@ -25,7 +25,8 @@ reliable coordinate). The rules, in order:
     (:func:`runtime.boxes.transform_boxes`; yaw gains the pose's heading).
 
 Output order: the kept LiDAR boxes in input order, then the kept camera boxes in input order. Input boxes with
-non-finite values are dropped (with a warning) before any rule.
+non-finite values are dropped before any rule (counted in ``FusionResult.dropped['invalid']``; :class:`runtime.pipeline.Pipeline`
+warns on the first such frame and every 100th after).
 """
 from __future__ import annotations
 
@@ -219,7 +220,8 @@ def _inputs(boxes: np.ndarray | None, scores: np.ndarray | None, name: str,
         raise ValueError(f"fuse: {len(b)} {name} but {len(sc)} scores")
     finite = np.isfinite(b).all(axis=1) & np.isfinite(sc)
     if not finite.all():
-        logger.warning("fuse: dropping %d %s with non-finite values", int((~finite).sum()), name)
+        # debug only: the count is in FusionResult.dropped["invalid"]; the pipeline warns, rate-limited
+        logger.debug("fuse: dropping %d %s with non-finite values", int((~finite).sum()), name)
         dropped["invalid"] += int((~finite).sum())
     idx = np.nonzero(finite)[0]
     return b[idx], sc[idx], idx

@@ -442,6 +442,9 @@ class Pipeline:
                 covered = self._seen_by(ran, lb)  # some cameras: the near rule only where they looked
         fused, lat["fusion"] = _timed(fuse, lb, ls, None if conv is None else conv.boxes,
                                       None if conv is None else conv.scores, fusion, pose, covered)
+        if fused.dropped.get("invalid"):
+            self._skip("nonfinite_boxes", f"fusion dropped {fused.dropped['invalid']} detection(s) with non-finite "
+                                          f"values (a detector or the conversion produced NaN / inf)")
         tracks, lat["tracking"] = _timed(self.tracker.step, fused.boxes_world, fused.scores, t)
         self._tracks = tracks
         lat["total"] = (time.perf_counter() - t0) * 1e3

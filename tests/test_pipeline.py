@@ -213,6 +213,18 @@ def test_bad_point_cloud_skips_the_lidar_branch(rig, points, caplog) -> None:
         assert "LiDAR branch skipped" in caplog.text
 
 
+def test_nonfinite_detections_warn_once_not_every_frame(rig, caplog) -> None:
+    boxes = np.vstack([LIDAR_BOX, np.full((1, 7), np.nan)])  # one good box, one NaN box from the detector
+    p = Pipeline.from_config(runtime_cfg(), rig, FakeDet3D(boxes=boxes), None)
+    with p, caplog.at_level(logging.WARNING):
+        for k in range(5):
+            p.step(Frame(timestamp=0.1 * k, points=synthetic_frame(0.1 * k).points))
+        assert len(p.last.fusion.boxes) == 1  # the good box survives
+    assert p.skips["nonfinite_boxes"] == 5
+    warnings = [r for r in caplog.records if "non-finite" in r.getMessage()]
+    assert len(warnings) == 1, [r.getMessage() for r in warnings]  # first frame only (then every 100th)
+
+
 def test_missing_image_or_depth_skips_that_camera(pipe, caplog) -> None:
     f = synthetic_frame(0.0)
     f.images[1] = None
