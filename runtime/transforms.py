@@ -55,9 +55,9 @@ def apply_se3(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """
     points = np.asarray(points)
     T = np.asarray(T, dtype=np.float64)
-    out = points.copy()
     if points.ndim != 2 or points.shape[1] < 3:
         raise ValueError(f"apply_se3: expected (N, >=3) points, got shape {points.shape}")
+    out = points.copy()
     cols = [points[:, k].astype(np.float64) for k in range(3)]
     for i in range(3):  # column by column, float64: ~10x a (N, 3) @ (3, 3) matmul on a 65k-point sweep
         out[:, i] = T[i, 0] * cols[0] + T[i, 1] * cols[1] + T[i, 2] * cols[2] + T[i, 3]
