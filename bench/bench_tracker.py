@@ -8,6 +8,10 @@ per sequence, for the thesis preset and AB3DMOT's pedestrian preset. The same ru
 implementation (``tests/reference_ab3dmot.py``: per-track Kalman objects, per-pair Python geometry, like
 AB3DMOT's released code) give the speed-up; the ids of every frame are checked to be identical.
 
+The presets with options beyond AB3DMOT (``kitti_ped``, ``robot``, and ``all_options``: every option on) are
+timed too; the reference cannot run them, so their ``speedup_vs_ref_ab3dmot`` is against the reference running
+AB3DMOT's own setting on the same data (the stand-in for AB3DMOT's released code).
+
 A second workload, ``crowd``, is a synthetic dense scene (``reference_ab3dmot.synthetic_crowd``: 40 pedestrians in
 20 m x 20 m, 60 frames, noise, misses, clutter): KITTI's pedestrian frames hold 0-14 detections, a crowd around
 the robot many more, and there the per-pair cost of the reference grows with detections x tracks.
@@ -109,6 +113,28 @@ def bench_workload(result: dict[str, Any], tag: str, data: dict[str, Frames], re
         result[f"{key}_speedup_vs_ref"] = round(ref_cpu / cpu, 2)
         result[f"{key}_us_per_frame"] = round(1e6 * cpu / n_frames, 1)
         result[f"{key}_same_ids_as_ref"] = ours[0][2] == ref[0][2]
+    ref_ab3dmot_cpu = n_frames / result[f"{tag}ab3dmot_pedestrian_ref_fps"]
+    for name, per_class in option_presets().items():  # the reference cannot run these options: its AB3DMOT
+        ours = [run_all(lambda: Tracker(per_class), "step", data) for _ in range(max(1, repeats))]  # stands in
+        cpu = min(r[0] for r in ours)
+        key = f"{tag}{name}"
+        result[f"{key}_fps"] = round(n_frames / cpu, 1)
+        result[f"{key}_us_per_frame"] = round(1e6 * cpu / n_frames, 1)
+        result[f"{key}_speedup_vs_ref_ab3dmot"] = round(ref_ab3dmot_cpu / cpu, 2)
+
+
+def option_presets() -> dict[str, Any]:
+    """The presets with options beyond AB3DMOT (``kitti_ped``, ``robot``), and ``all_options``: ``ab3dmot``
+    with every option on (``kitti_ped``'s noise and lost pool, Mahalanobis association, two-stage association,
+    score-aware confirmation, a birth score)."""
+    import configs
+    from runtime.tracker import params_from_config
+
+    out = {n: params_from_config(configs.tracker_preset(n)) for n in ("kitti_ped", "robot")}
+    kp = out["kitti_ped"]["*"]
+    out["all_options"] = {"*": kp.replace(metric="mahalanobis_3d", iou_threshold=11.0, two_stage_score=2.0,
+                                          n_init=3, confirm_score=2.0, birth_score=0.0)}
+    return out
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -22,7 +22,7 @@ from typing import Any, List, Sequence, Union
 from configs.schema import Config, register_configs
 
 __all__ = ["CONFIG_DIR", "CONFIG_NAME", "VERSION_BASE", "Config", "register_configs", "compose_config",
-           "to_dataclass", "group_options"]
+           "to_dataclass", "group_options", "tracker_preset"]
 
 #: Absolute path of this folder (the Hydra primary config directory).
 CONFIG_DIR: Path = Path(__file__).resolve().parent
@@ -141,3 +141,12 @@ def group_options(group: str, config_dir: Union[str, Path, None] = None) -> List
 
     with _initialize(config_dir):
         return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+
+
+def tracker_preset(name: str) -> dict:
+    """The ``runtime.tracker`` section of the preset ``configs/runtime/tracker/<name>.yaml`` as a plain dict (the
+    schema defaults with the preset's values, composed like ``runtime/tracker=<name>``)."""
+    from omegaconf import OmegaConf
+
+    cfg = compose_config([f"runtime/tracker={name}"])
+    return OmegaConf.to_container(cfg.runtime.tracker, resolve=True)

@@ -1,5 +1,5 @@
 # Root config of train.py / export.py / eval.py. Every key, its default and unit: docs/config.md.
-# The schema (configs/schema.py, stored as `base_config` by configs.schema.register_configs()) is the base;
+# The schema (configs/schema/, stored as `base_config` by configs.schema.register_configs()) is the base;
 # this file's own keys come next (_self_), then one option of each group.
 defaults:
   - base_config
@@ -19,6 +19,10 @@ work_dir: outputs
 data_root: data_cache
 
 hydra:
+  callbacks:
+    # after `eval.py -m eval.kitti_tracking_root=...`: one table of the tracker sweep (evaluation/tracker_sweep.py)
+    tracker_sweep:
+      _target_: evaluation.tracker_sweep.SweepTable
   run:
     dir: ${work_dir}/logs/${hydra.job.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

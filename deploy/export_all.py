@@ -7,7 +7,7 @@ Output folder (``export.out_dir``, default ``${work_dir}/export``):
   written under a temporary name and moved into place only after its parity check passed; a failed check
   leaves ``<name>.parity_failed.onnx`` for inspection and raises :class:`deploy.parity.ParityError`.
 * ``runtime.json``: the resolved ``runtime`` section of the export command (thresholds, fusion, conversion,
-  tracker, onnx session options), the same keys as :class:`configs.schema.RuntimeConfig`.
+  tracker, onnx session options), the same keys as :class:`runtime.config.RuntimeConfig`.
 * ``export_report.json``: per model the source checkpoint, config hash, step, file size and parity figures.
 """
 from __future__ import annotations

@@ -14,14 +14,14 @@ world frame (``pose`` = ``T_world_from_lidar``); :class:`ReplayFrame` gives the 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
 from runtime.boxes import BOX_DIM, transform_boxes
 from runtime.fusion import FusionParams, fuse, lidar_only_fusion
-from runtime.tracker import Tracker
+from runtime.tracker import Tracker, TrackerParams
 from runtime.transforms import invert_se3
 
 __all__ = ["CachedFrame", "ReplayFrame", "AblationRow", "default_rows", "lidar_only_fusion", "replay",
@@ -81,13 +81,13 @@ class AblationRow:
 
 
 def default_rows(n_terms: Sequence[int] = (3, 5, 7)) -> List[AblationRow]:
-    """The thesis ablation: modalities, tracker ``n_term`` x mode, each fusion rule switched off in turn."""
+    """The thesis ablation: modalities, the thesis tracker's ``n_term`` x mode, each fusion rule switched off in
+    turn."""
     rows = [AblationRow("LiDAR only", camera=False), AblationRow("RGB-D only", lidar=False), AblationRow("fused")]
-    for mode in ("3d", "2d"):
+    for mode in ("3d", "2d"):  # the thesis tracker's variants, whatever tracker the export has
         for n in n_terms:
-            rows.append(AblationRow(f"tracker {mode.upper()} n_term={n}", tracker={"n_term": n, "mode": mode,
-                                                                                  "metric": f"iou_{mode}"},
-                                    group="tracker"))
+            thesis = TrackerParams.thesis(n_term=n, mode=mode, metric=f"iou_{mode}").to_dict()
+            rows.append(AblationRow(f"tracker {mode.upper()} n_term={n}", tracker=thesis, group="tracker"))
     for rule in ("duplicates", "collisions", "lidar_range", "camera_suppression"):
         rows.append(AblationRow(f"no {rule.replace('_', ' ')}", fusion={f"enable_{rule}": False}, group="fusion"))
     return rows

@@ -17,30 +17,35 @@ compensation, which this mode does not do (a warning says so); the dev data has 
 
 CLI::
 
-    python -m evaluation.kitti_tracking --kitti-root /work/shared/data/kitti_tracking_dev \
-        [--dets DIR] [--sequences 0001 0010 0015] [--configs ab3dmot thesis] [--out results.json]
+    python -m evaluation.kitti_tracking --kitti-root ../shared/data/kitti_tracking_dev \
+        [--dets DIR] [--sequences 0001 0010 0015] [--configs ab3dmot thesis kitti_ped] [--out results.json]
+
+``--configs`` names tracker presets of ``configs/runtime/tracker/``. For a sweep of the tracker's parameters use
+``eval.py`` in KITTI tracking mode with Hydra's multirun (docs/tracker.md, "Tuning")::
+
+    python eval.py -m eval.kitti_tracking_root=../shared/data/kitti_tracking_dev runtime/tracker=ab3dmot \
+        runtime.tracker.lost_max_age_s=0,1,2
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from configs.schema import TrackerConfig
+from configs import CONFIG_DIR, tracker_preset
 from datasets.kitti import KittiObject, KittiTrackingSequence, read_detections, read_tracking_labels
 from evaluation._frames import nan_to_none
 from evaluation.tracking_metrics import FrameTracks, TrackingReport, evaluate_tracking
 from runtime.boxes import box_corners, boxes_from_kitti_camera
 from runtime.calib import KittiCalib
-from runtime.tracker import Tracker, TrackerParams, params_from_config
+from runtime.tracker import Tracker, params_from_config
 
 __all__ = ["EVALS", "TRACKER_PRESETS", "ground_truth_frames", "project_boxes", "run_tracker",
            "read_tracking_results", "evaluate_kitti_tracking", "format_table", "main"]
@@ -55,12 +60,13 @@ MIN_HEIGHT_PX = 25.0  # KITTI's minimum box height (px)
 MAX_TRUNCATION, MAX_OCCLUSION = 0, 2  # KITTI devkit: truncation level > 0 or occlusion > 2 is ignored
 
 
-def _presets() -> Dict[str, Any]:
-    return {"ab3dmot": TrackerParams.ab3dmot_pedestrian(),
-            "thesis": params_from_config(dataclasses.asdict(TrackerConfig()))}
+#: The tracker presets of ``configs/runtime/tracker/`` (``runtime/tracker=<name>``).
+TRACKER_PRESETS = tuple(sorted(p.stem for p in (CONFIG_DIR / "runtime" / "tracker").glob("*.yaml")))
 
 
-TRACKER_PRESETS = tuple(_presets())
+def _presets(names: Sequence[str] = TRACKER_PRESETS) -> Dict[str, Any]:
+    """``{name: per-class TrackerParams}`` of the preset files, composed like ``runtime/tracker=<name>``."""
+    return {name: params_from_config(tracker_preset(name)) for name in names}
 
 
 # ----------------------------------------------------------------------------------------- ground truth
@@ -145,20 +151,23 @@ def _is_detection_file(path: Path) -> bool:
 
 
 # ------------------------------------------------------------------------------------------------ driver
-def _predictions(root: Path, dets: Path, seq: KittiTrackingSequence, preset: Optional[str]) -> Dict[int, FrameTracks]:
+def _predictions(root: Path, dets: Path, seq: KittiTrackingSequence, params: Any) -> Dict[int, FrameTracks]:
     path = dets / f"{seq.seq}.txt"
     if not path.is_file():
         log.warning("%s: missing: sequence %s scored with no predictions", path, seq.seq)
         return {}
-    if preset is None:
+    if params is None:
         return read_tracking_results(path, seq.calib)
-    return run_tracker(path, seq.calib, _presets()[preset], seq.frames)
+    return run_tracker(path, seq.calib, params, seq.frames)
 
 
 def evaluate_kitti_tracking(root: str | Path, dets: str | Path, sequences: Sequence[str],
-                            configs: Sequence[str] = TRACKER_PRESETS) -> Dict[str, Any]:
+                            configs: Sequence[str] | Mapping[str, Any] = TRACKER_PRESETS) -> Dict[str, Any]:
     """Track (or read) and score every sequence -> ``{"<config>": {"<eval>": TrackingReport.to_dict()}}`` plus
-    ``"meta"``; ``<eval>`` is a :data:`EVALS` name (``3d@0.25``, ``3d@0.50``, ``2d@0.50``)."""
+    ``"meta"``; ``<eval>`` is a :data:`EVALS` name (``3d@0.25``, ``3d@0.50``, ``2d@0.50``).
+
+    ``configs``: preset names (:data:`TRACKER_PRESETS`) or ``{name: TrackerParams or per-class params}``."""
+    settings = dict(configs) if isinstance(configs, Mapping) else _presets(list(configs))
     root, dets = Path(root), Path(dets)
     if (root / "oxts").is_dir():
         log.warning("%s/oxts exists but this mode does not compensate ego-motion: tracking in the sensor frame", root)
@@ -167,14 +176,14 @@ def evaluate_kitti_tracking(root: str | Path, dets: str | Path, sequences: Seque
     seqs = [KittiTrackingSequence(root, s) for s in sequences]
     files = [dets / f"{s.seq}.txt" for s in seqs]
     as_detections = all(_is_detection_file(p) for p in files if p.is_file())
-    names = list(configs) if as_detections else ["results"]
+    names = list(settings) if as_detections else ["results"]
     gt = {s.seq: ground_truth_frames(s) for s in seqs}
     out: Dict[str, Any] = {"meta": {"kitti_root": str(root), "dets": str(dets), "sequences": [s.seq for s in seqs],
                                     "input": "detections" if as_detections else "tracking_results",
                                     "ego_motion_compensation": False}}
     for name in names:
         t0 = time.perf_counter()
-        pred = {s.seq: _predictions(root, dets, s, name if as_detections else None) for s in seqs}
+        pred = {s.seq: _predictions(root, dets, s, settings[name] if as_detections else None) for s in seqs}
         out[name] = {}
         for key, sim, thr in EVALS:
             rep: TrackingReport = evaluate_tracking({k: (gt[k], pred[k]) for k in gt}, similarity=sim, threshold=thr)
@@ -188,6 +197,7 @@ _COLUMNS = (("sAMOTA", lambda r: r["sAMOTA"]), ("AMOTA", lambda r: r["AMOTA"]), 
             ("IDS", lambda r: r["best"]["ids"]), ("FRAG", lambda r: r["best"]["frag"]),
             ("MT", lambda r: r["best"]["mt"]), ("ML", lambda r: r["best"]["ml"]),
             ("Prec", lambda r: r["best"]["precision"]), ("Rec", lambda r: r["best"]["recall"]),
+            ("FP", lambda r: r["best"]["fp"]), ("FN", lambda r: r["best"]["fn"]), ("GT", lambda r: r["best"]["num_gt"]),
             ("MOTA@op", lambda r: r["operating_point"]["mota"]), ("HOTA", lambda r: r["hota_best"]["HOTA"]),
             ("FalseTr", lambda r: r["operating_point"]["false_trajectories"]))
 
@@ -201,14 +211,31 @@ def _cell(v: Any) -> str:
 def format_table(results: Mapping[str, Any]) -> str:
     """A text table: one row per config and evaluation; ratios in percent (MOTA etc. at the best-MOTA threshold,
     ``HOTA`` too; ``MOTA@op`` and ``FalseTr`` with every track)."""
-    head = f"{'config':<10}{'eval':<9}" + "".join(f"{c:>9}" for c, _ in _COLUMNS)
+    width = max([10] + [len(n) + 2 for n in results if n != "meta"])
+    head = f"{'config':<{width}}{'eval':<9}" + "".join(f"{c:>9}" for c, _ in _COLUMNS)
     lines = [head, "-" * len(head)]
     for name, evals in results.items():
         if name == "meta":
             continue
         for key, rep in evals.items():
-            lines.append(f"{name:<10}{key:<9}" + "".join(f"{_cell(fn(rep)):>9}" for _, fn in _COLUMNS))
+            lines.append(f"{name:<{width}}{key:<9}" + "".join(f"{_cell(fn(rep)):>9}" for _, fn in _COLUMNS))
     return "\n".join(lines)
+
+
+def _check_inputs(ap: argparse.ArgumentParser, root: Path, dets: Path, seqs: Sequence[str]) -> None:
+    """Exit with one line (status 2) for a missing folder, sequence or calib file."""
+    if not root.is_dir():
+        ap.error(f"--kitti-root {root}: no such folder")
+    if not (root / "label_02").is_dir():
+        ap.error(f"--kitti-root {root}: no label_02/ folder (expected KITTI tracking's training layout)")
+    if not dets.is_dir():
+        ap.error(f"--dets {dets}: no such folder")
+    if not seqs:
+        ap.error(f"{root / 'label_02'}: no SSSS.txt label files")
+    for s in seqs:
+        for sub in ("label_02", "calib"):
+            if not (root / sub / f"{s}.txt").is_file():
+                ap.error(f"sequence {s}: {root / sub / f'{s}.txt'} is missing")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -218,13 +245,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="folder of SSSS.txt detection or tracking-result files (default: <root>/detections/"
                          "pointrcnn_Pedestrian)")
     ap.add_argument("--sequences", nargs="+", default=None, help="default: every label_02 file")
-    ap.add_argument("--configs", nargs="+", default=list(TRACKER_PRESETS), choices=TRACKER_PRESETS)
-    ap.add_argument("--out", type=Path, default=Path("outputs/kitti_tracking_eval.json"), help="JSON results")
+    ap.add_argument("--configs", nargs="+", default=None, choices=TRACKER_PRESETS,
+                    help="tracker presets (configs/runtime/tracker/) run on detection files; default: all of them. "
+                         "Refused for tracking-result files, which are scored as given")
+    ap.add_argument("--out", type=Path, default=Path("outputs/eval/kitti_tracking/results.json"),
+                    help="JSON results (default under the default work_dir, outputs/)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     dets = args.dets or args.kitti_root / "detections" / "pointrcnn_Pedestrian"
     seqs = args.sequences or sorted(p.stem for p in (args.kitti_root / "label_02").glob("*.txt"))
-    results = evaluate_kitti_tracking(args.kitti_root, dets, seqs, args.configs)
+    _check_inputs(ap, args.kitti_root, dets, seqs)
+    files = [dets / f"{s}.txt" for s in seqs]
+    if args.configs and not all(_is_detection_file(p) for p in files if p.is_file()):
+        ap.error(f"--configs: {dets} holds tracking results (17/18 fields), which are scored as given; "
+                 "drop --configs, or point --dets at detection files")
+    results = evaluate_kitti_tracking(args.kitti_root, dets, seqs, args.configs or TRACKER_PRESETS)
     sys.stdout.write(format_table(results) + "\n")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(nan_to_none(results), indent=1))

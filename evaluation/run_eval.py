@@ -45,6 +45,7 @@ import numpy as np
 
 from evaluation._frames import nan_to_none
 from runtime.onnx_meta import KIND_TANET, KIND_YOLO, model_files, session_kwargs
+from runtime.config import RuntimeConfigError, load_runtime_config
 from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_rows, lidar_only_fusion, replay,
                                  tracks_to_lidar)
 
@@ -205,7 +206,10 @@ def load_pipeline_parts(export_dir: str | Path, onnx_threads: int = 0, score_flo
     rt = d / "runtime.json"
     if not rt.is_file():
         raise EvalInputError(f"{rt}: missing (run export.py first, or set eval.export_dir)")
-    cfg = json.loads(rt.read_text())
+    try:
+        cfg = dataclasses.asdict(load_runtime_config(rt))  # validated; keys an older export lacks get defaults
+    except RuntimeConfigError as e:
+        raise EvalInputError(str(e)) from None
     onnx = dict(cfg.get("onnx") or {})
     pipe = dict(cfg.get("pipeline") or {})
     if pipe.get("camera_mode", "sync") != "sync":
@@ -605,6 +609,15 @@ def _input_summary(results: Sequence[SequenceResult], skipped: Sequence[Mapping[
             "pipeline_skips": dict(skips)}
 
 
+def _preset_overrides(name: str) -> Dict[str, Any]:
+    """``runtime.tracker`` of a tracker preset file, as ablation overrides (every field but ``per_class``)."""
+    import configs
+
+    preset = configs.tracker_preset(name)
+    preset.pop("per_class", None)
+    return preset
+
+
 def run_eval(conf: Any) -> Dict[str, Any]:
     """``eval.py``: load, run, score, ablate, write ``metrics.json`` / ``report.md`` / figures; returns the metrics."""
     from evaluation import figures, report
@@ -630,7 +643,9 @@ def run_eval(conf: Any) -> Dict[str, Any]:
         "input": _input_summary(results, skipped),
     }
     metrics.update(compute_metrics(results, runtime_cfg))
-    metrics["ablation"] = (ablation_metrics(results, runtime_cfg, camera_gap_lidar_only=ev.camera_gap_lidar_only)
+    rows = default_rows() + [AblationRow(f"tracker preset {n}", tracker=_preset_overrides(n), group="tracker preset")
+                             for n in ev.tracker_presets]
+    metrics["ablation"] = (ablation_metrics(results, runtime_cfg, rows, camera_gap_lidar_only=ev.camera_gap_lidar_only)
                            if ev.ablation and _labelled(results) else None)
     metrics["thesis"] = THESIS
     metrics = nan_to_none(_jsonable(metrics))

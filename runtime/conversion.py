@@ -112,7 +112,7 @@ _MAX_EXTENT = 96    # at most this many rows / columns of a box are sampled (lar
 
 @dataclass(frozen=True)
 class ConversionParams:
-    """Parameters of the 2D-to-3D conversion (no defaults: their home is ``configs.schema.ConversionConfig``).
+    """Parameters of the 2D-to-3D conversion (no defaults: their home is ``runtime.config.ConversionConfig``).
 
     Attributes:
         bins: number of depth-histogram bins over ``[depth_min, depth_max]`` (>= 1).

@@ -67,7 +67,7 @@ _EPS = 1e-12
 
 @dataclass(frozen=True)
 class FusionParams:
-    """Fusion parameters (no defaults: their home is ``configs.schema.FusionConfig``).
+    """Fusion parameters (no defaults: their home is ``runtime.config.FusionConfig``).
 
     Attributes:
         thresh_vol: rule (a), camera boxes overlapping by more than this fraction of either's volume are

@@ -36,7 +36,6 @@ with every camera skipped, or (async) with no fresh result is fused as LiDAR-onl
 """
 from __future__ import annotations
 
-import json
 import logging
 import math
 import sys
@@ -52,6 +51,7 @@ import numpy as np
 
 from .boxes import BOX_DIM, transform_boxes
 from .calib import RigCalib, default_jackal_rig
+from .config import load_runtime_config, runtime_config_dict
 from .camera_worker import CameraJob, CameraResult, CameraWorker
 from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, STATUS_OK, ConversionParams,
                          ConversionResult, convert_all_cameras)
@@ -68,7 +68,7 @@ logger = logging.getLogger(__name__)
 #: Modules timed by :meth:`Pipeline.latency` (``det3d`` / ``det2d``: the detector call and its score threshold;
 #: ``total``: the whole step, input checks and point cleaning included).
 MODULES = ("det3d", "det2d", "conversion", "fusion", "tracking", "total")
-#: ``runtime.pipeline`` used when a runtime config has no such section (mirrors ``configs.schema.PipelineConfig``;
+#: ``runtime.pipeline`` used when a runtime config has no such section (mirrors ``runtime.config.PipelineConfig``;
 #: a test checks that they agree).
 DEFAULT_PIPELINE: dict[str, Any] = {"enable_lidar": True, "enable_camera": True, "parallel": True,
                                     "latency_window": 1000, "depth_method": "uv_hough", "camera_mode": "sync",
@@ -117,7 +117,7 @@ class Frame:
 
 @dataclass(frozen=True)
 class PipelineParams:
-    """``runtime.pipeline`` (no defaults here: their home is ``configs.schema.PipelineConfig``).
+    """``runtime.pipeline`` (no defaults here: their home is ``runtime.config.PipelineConfig``).
 
     Attributes:
         enable_lidar: run the LiDAR detector (``False``: camera-only).
@@ -282,10 +282,11 @@ class Pipeline:
     @classmethod
     def from_config(cls, runtime_cfg: Mapping[str, Any], rig: RigCalib, det3d: Det3D | None = None,
                     det2d: Det2D | None = None, enable_lidar: bool | None = None,
-                    enable_camera: bool | None = None) -> "Pipeline":
+                    enable_camera: bool | None = None, source: str = "runtime config") -> "Pipeline":
         """From the ``runtime`` config section as a dict (``dataclasses.asdict(RuntimeConfig())`` or an export's
-        ``runtime.json``); ``enable_*`` override ``runtime.pipeline.enable_*`` when not ``None``."""
-        cfg = dict(runtime_cfg)
+        ``runtime.json``), validated by :func:`runtime.config.runtime_config_dict` (errors name ``source`` and
+        the dotted key); ``enable_*`` override ``runtime.pipeline.enable_*`` when not ``None``."""
+        cfg = runtime_config_dict(runtime_cfg, source)  # types, ranges, defaults of the keys it lacks
         pipe = _pipeline_section(cfg)
         if enable_lidar is not None:
             pipe["enable_lidar"] = bool(enable_lidar)
@@ -315,7 +316,11 @@ class Pipeline:
         from .onnx_meta import KIND_TANET, KIND_YOLO, model_files, session_kwargs
 
         d = Path(export_dir)
-        cfg = _merge(json.loads((d / "runtime.json").read_text()), overrides or {})
+        rt = d / "runtime.json"
+        if not rt.is_file():
+            raise FileNotFoundError(f"{rt}: missing (export.py writes it next to the ONNX models)")
+        cfg = runtime_config_dict(_merge(asdict(load_runtime_config(rt)), overrides or {}),
+                                  f"{rt} with overrides {dict(overrides)}" if overrides else str(rt))
         if rig is None:
             rig = default_jackal_rig()
         elif not isinstance(rig, RigCalib):
@@ -332,7 +337,7 @@ class Pipeline:
         if camera:
             from .detector2d import Detector2D
             det2d = Detector2D.from_onnx(_require(files[KIND_YOLO]), **session_kwargs(onnx, KIND_YOLO))
-        return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera)
+        return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera, source=str(rt))
 
     # ------------------------------------------------------------------------------------------ lifecycle
     def close(self) -> None:

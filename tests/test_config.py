@@ -5,6 +5,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
@@ -189,9 +190,24 @@ def test_runtime_defaults():
     c = rt.conversion
     assert (c.bins, c.depth_min, c.depth_max, c.l_offset, c.h_fix, c.l_fix, c.range_max) == \
         (100, 0.0, 5.0, 0.2, 1.8, 0.4, 5.0)
-    t = rt.tracker
-    assert (t.n_init, t.n_term, t.iou_threshold, t.metric, t.matcher, t.mode) == \
+    t = rt.tracker  # the runtime's default tracker is the robot preset (configs/runtime/tracker/robot.yaml)
+    assert (t.n_init, t.n_term, t.iou_threshold, t.metric, t.matcher, t.mode, t.lost_max_age_s) == \
+        (3, 3, -0.2, "giou_3d", "hungarian", "3d", 1.5)
+    assert len(t.noise_q) == 10 and len(t.noise_r) == 7
+    thesis = configs.to_dataclass(configs.compose_config(["runtime/tracker=thesis"])).runtime.tracker
+    assert (thesis.n_init, thesis.n_term, thesis.iou_threshold, thesis.metric, thesis.matcher, thesis.mode) == \
         (3, 3, 0.25, "iou_3d", "hungarian", "3d")
+    assert thesis == type(thesis)()  # the thesis preset is the schema defaults
+
+
+def test_tracker_presets_compose_and_build_trackers():
+    from runtime.tracker import Tracker, TrackerParams, params_from_config
+
+    assert set(configs.group_options("runtime/tracker")) >= {"thesis", "ab3dmot", "kitti_ped", "robot"}
+    assert params_from_config(configs.tracker_preset("ab3dmot"))["*"] == TrackerParams.ab3dmot_pedestrian()
+    assert params_from_config(configs.tracker_preset("thesis"))["*"] == TrackerParams.thesis()
+    for name in ("kitti_ped", "robot"):
+        Tracker.from_config(configs.tracker_preset(name)).step(np.zeros((0, 7)), np.zeros(0), 0.0)
 
 
 def test_kitti_defaults():

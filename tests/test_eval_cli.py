@@ -254,7 +254,8 @@ def test_eval_cli_on_the_smoke_split(export_dir: Path, smoke_data: Dict[str, Any
     assert "ap3d@0.50/roi10" in m["ap_lidar"] and "AP50" in m["coco_2d"] and "sAMOTA" in m["tracking"]
     assert {"det3d", "det2d", "conversion", "fusion_tracking"} <= set(m["latency_ms"])
     assert {"mean", "std", "p95"} <= set(m["latency_ms"]["det3d"])
-    assert len(m["ablation"]) == 13
+    assert len(m["ablation"]) == 13 + 2  # the thesis ablation and the "tracker preset" rows (thesis, robot)
+    assert [r["row"] for r in m["ablation"][-2:]] == ["tracker preset thesis", "tracker preset robot"]
     report = (out / "report.md").read_text()
     assert "0.7287" in report and "35.3" in report and "## Ablation" in report
     for png in ("pr_curves_lidar.png", "bev_frame.png", "trajectories.png", "latency.png"):

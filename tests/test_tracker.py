@@ -368,7 +368,8 @@ def test_params_from_config_with_per_class_overrides() -> None:
 
 def test_composed_config_builds_the_tracker() -> None:
     configs = pytest.importorskip("configs")
-    conf = configs.to_dataclass(configs.compose_config(["+runtime.tracker.per_class={Pedestrian:{n_term:5}}"]))
+    conf = configs.to_dataclass(configs.compose_config(["runtime/tracker=thesis",
+                                                        "+runtime.tracker.per_class={Pedestrian:{n_term:5}}"]))
     tracker = Tracker.from_config(dataclasses.asdict(conf.runtime.tracker))
     assert tracker.params["Pedestrian"] == TrackerParams.thesis(n_term=5)
 

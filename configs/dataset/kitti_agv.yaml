@@ -1,5 +1,5 @@
 # KITTI object data made Jackal-like: shifted down to a 0.50 m sensor and rotated copies to fill 360 deg
-# (dataset.kitti.*). Fields: DatasetConfig in configs/schema.py.
+# (dataset.kitti.*). Fields: DatasetConfig in configs/schema/.
 defaults:
   - /schema/dataset/base@_here_
   - _self_

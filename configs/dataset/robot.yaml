@@ -1,5 +1,5 @@
 # Recordings from the Jackal (rosbags; Ouster OS1-64 + five RGB-D cameras). Fields: DatasetConfig in
-# configs/schema.py.
+# configs/schema/.
 defaults:
   - /schema/dataset/base@_here_
   - _self_

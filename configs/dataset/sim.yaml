@@ -1,4 +1,4 @@
-# Simulated sequences (numpy only; the embedded default dataset). Fields: DatasetConfig in configs/schema.py.
+# Simulated sequences (numpy only; the embedded default dataset). Fields: DatasetConfig in configs/schema/.
 defaults:
   - /schema/dataset/base@_here_
   - _self_

@@ -1,7 +1,7 @@
 # The simulated dataset of `make demo`: the default rig and scenes, fewer and shorter sequences, so a fresh clone
 # generates it in a few minutes (the default `sim` splits take ~11 min on a 2-core CPU). Train 8 x 100 LiDAR frames
 # (cameras every 4th: 1,000 images), val 2 x 100 (cameras every 10th), test 2 x 200 (cameras every 10th).
-# Generated into ${data_root}/sim/<its config hash>/. Fields: DatasetConfig in configs/schema.py; `sim:` holds
+# Generated into ${data_root}/sim/<its config hash>/. Fields: DatasetConfig in configs/schema/; `sim:` holds
 # overrides of the simulator's parameters (datasets/sim/config.py, SimConfig).
 defaults:
   - /schema/dataset/base@_here_

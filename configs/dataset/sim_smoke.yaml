@@ -1,7 +1,7 @@
 # A tiny simulated dataset for smoke runs (trainer=smoke selects it when no dataset is given on the command
 # line): 2 train sequences x 6 frames, 1 val sequence x 4 frames, 4-8 people, small camera images, one
 # generation process. Generated in seconds into ${data_root}/sim/<its config hash>/. `sim:` holds overrides of
-# the simulator's own parameters (datasets/sim/config.py, SimConfig); fields: DatasetConfig in configs/schema.py.
+# the simulator's own parameters (datasets/sim/config.py, SimConfig); fields: DatasetConfig in configs/schema/.
 defaults:
   - /schema/dataset/base@_here_
   - _self_

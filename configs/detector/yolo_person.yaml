@@ -1,4 +1,4 @@
-# YOLOv4, person class only, on the RGB images. Defaults: YoloPersonConfig in configs/schema.py.
+# YOLOv4, person class only, on the RGB images. Defaults: YoloPersonConfig in configs/schema/.
 defaults:
   - /schema/detector/yolo_person@_here_
   - _self_

@@ -15,7 +15,7 @@
 #   cores; with OpenBLAS spinning in the worker the old preset fell from 2.0 to 1.4 steps/s).
 # A trainer option that also narrows the network (TANet-ped only: with another detector `detector.arch` is an
 # unknown key and composition fails). Command-line overrides still win, e.g. detector.arch.num_filters=[...].
-# Fields: TrainerConfig and TANetPedConfig in configs/schema.py (docs/config.md).
+# Fields: TrainerConfig and TANetPedConfig in configs/schema/ (docs/config.md).
 defaults:
   - /schema/trainer/base@trainer
   - _self_

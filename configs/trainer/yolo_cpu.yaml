@@ -9,7 +9,7 @@
 # Before (4200 steps, NCHW, measured 2026-12-15): 43 min 26 s, val AP50 0.721 (trainer.steps=4200
 # trainer.eval_every=1050 gives that run's schedule). Training at 320 px (detector.input_size=320) was not faster
 # per AP: 3000 steps in 15 min 49 s, AP50 0.634.
-# Fields: TrainerConfig in configs/schema.py (docs/config.md).
+# Fields: TrainerConfig in configs/schema/ (docs/config.md).
 defaults:
   - /schema/trainer/base@trainer
   - _self_

@@ -1,0 +1,19 @@
+# The robot's tracker, the runtime's default (runtime/default.yaml): the best setting on the simulator's val
+# split (10 Hz sweeps, crowds, TANet-ped + camera detections fused), from the thesis setting plus
+#  * Kalman noise fitted on the simulator's train split with the fast CPU presets' models (diagonals, per frame):
+#      python -m evaluation.fit_tracker_noise --robot-dir data_cache/sim/9c4a9ea84348/train \
+#          --export-dir outputs/export --diagonal
+#    (30,638 ground-truth transitions, 23,175 matched fused detections; the detector's yaw error is 0.67 rad);
+#  * association on 3D GIoU >= -0.2 (Hungarian): noisy boxes that no longer overlap their track still match;
+#  * a lost-track pool of 1.5 s, recovery within 0.5 m + 0.5 m/s x the time since the last match.
+# Val split, fused detections, against thesis (eval.py's "tracker preset" rows): sAMOTA 61.1 vs 57.1, recall
+# 0.816 vs 0.754, HOTA 25.0 vs 20.2, IDS 98 vs 86, MOTA 38.4 vs 39.3 (docs/tracker.md). Refit the noise for your
+# own detector and robot data with the command above.
+metric: giou_3d
+iou_threshold: -0.2
+lost_max_age_s: 1.5
+lost_gate_m: 0.5
+lost_gate_speed: 0.5
+noise_p0: [0.0130028, 0.0141458, 0.00746796, 0.452815, 0.035272, 0.00528119, 0.0170931, 0.00323887, 0.00446566, 4.4617e-06]
+noise_q: [1e-06, 1e-06, 1e-06, 0.00952923, 0.0138557, 2.32115e-06, 1.78284e-05, 0.0010258, 0.0013954, 1.09054e-05]
+noise_r: [0.0130028, 0.0141458, 0.00746796, 0.452815, 0.035272, 0.00528119, 0.0170931]

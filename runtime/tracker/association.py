@@ -1,0 +1,160 @@
+"""Data association of the tracker: similarity matrices, matchers, two-stage and lost-track matching.
+
+All functions are pure (arrays in, arrays out) and vectorised over the detection x track pairs. Boxes are
+``(x, y, z, l, w, h, yaw)`` (:mod:`runtime.boxes`), metres and radians.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..kalman import wrap_angle
+from .overlap import pair_values
+from .params import METRICS
+
+__all__ = ["similarity", "mahalanobis", "match", "match_two_stage", "match_within_gates"]
+
+def similarity(metric: str, dets: np.ndarray, trks: np.ndarray, gate: float | None = None) -> np.ndarray:
+    """Similarity ``(N, T)`` of detection boxes ``(N, 7)`` and track boxes ``(T, 7)``.
+
+    ``iou_3d`` / ``giou_3d``: 3D IoU / GIoU (the values of :func:`runtime.iou.iou_3d` / :func:`runtime.iou.giou_3d`);
+    ``iou_2d`` / ``giou_2d``: the bird's-eye-view versions (:func:`runtime.iou.iou_bev`); ``dist_3d`` /
+    ``dist_2d``: minus the 3D / BEV centre distance (m).
+
+    With ``gate`` (GIoU only), pairs that provably have a GIoU below ``gate`` (disjoint rectangles whose
+    enclosing area is already too large) are not computed and come back as ``-inf``: enough for a greedy matcher
+    that rejects pairs below the gate, and much cheaper for distant pairs.
+    """
+    N, T = len(dets), len(trks)
+    if metric in ("dist_3d", "dist_2d"):
+        k = 3 if metric == "dist_3d" else 2
+        d = dets[:, None, :k] - trks[None, :, :k]
+        return -np.sqrt((d * d).sum(axis=2))
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}")
+    if metric.startswith("mahalanobis"):
+        raise ValueError(f"metric {metric!r} needs the tracks' covariances: use mahalanobis()")
+    if N == 0 or T == 0:
+        return np.zeros((N, T))
+    ra = 0.5 * np.hypot(dets[:, 3], dets[:, 4])
+    rb = 0.5 * np.hypot(trks[:, 3], trks[:, 4])
+    dx = dets[:, None, 0] - trks[None, :, 0]
+    dy = dets[:, None, 1] - trks[None, :, 1]
+    dist2 = dx * dx + dy * dy
+    overlap = dist2 <= (ra[:, None] + rb[None, :]) ** 2 * (1 + 1e-9) + 1e-12  # bounding circles meet
+    is_3d = metric.endswith("_3d")
+    if metric.startswith("iou"):
+        out = np.zeros((N, T))
+        if is_3d:  # vertically disjoint pairs have no intersection either
+            top = np.minimum(dets[:, None, 2] + dets[:, None, 5] / 2, trks[None, :, 2] + trks[None, :, 5] / 2)
+            bot = np.maximum(dets[:, None, 2] - dets[:, None, 5] / 2, trks[None, :, 2] - trks[None, :, 5] / 2)
+            overlap &= top > bot
+        i, j = np.nonzero(overlap)
+        if len(i):
+            out[i, j] = pair_values(metric, dets, trks, i, j, np.ones(len(i), bool))
+        return out
+    compute = np.ones((N, T), bool)
+    if gate is not None:
+        # Disjoint rectangles: GIoU = U / C - 1 with U = |A| + |B| and C >= enclosing-area lower bound x height:
+        # the hull holds both rectangles and the hull of their inscribed discs (trapezoid + two half discs).
+        sa, sb = dets[:, 3] * dets[:, 4], trks[:, 3] * trks[:, 4]
+        ia = 0.5 * np.minimum(dets[:, 3], dets[:, 4])
+        ib = 0.5 * np.minimum(trks[:, 3], trks[:, 4])
+        hull_lb = np.maximum(sa[:, None] + sb[None, :],
+                             np.sqrt(dist2) * (ia[:, None] + ib[None, :])
+                             + 0.5 * np.pi * (ia[:, None] ** 2 + ib[None, :] ** 2))
+        union = sa[:, None] + sb[None, :]
+        if is_3d:
+            ha, hb = dets[:, 5], trks[:, 5]
+            union = sa[:, None] * ha[:, None] + sb[None, :] * hb[None, :]
+            height = (np.maximum(dets[:, None, 2] + ha[:, None] / 2, trks[None, :, 2] + hb[None, :] / 2)
+                      - np.minimum(dets[:, None, 2] - ha[:, None] / 2, trks[None, :, 2] - hb[None, :] / 2))
+            hull_lb = hull_lb * height
+        compute = overlap | (union / hull_lb - 1.0 >= gate - 1e-9)
+    out = np.full((N, T), -np.inf)
+    i, j = np.nonzero(compute)
+    if len(i):
+        out[i, j] = pair_values(metric, dets, trks, i, j, overlap[i, j])
+    return out
+
+
+def match(sim: np.ndarray, threshold: float, matcher: str) -> np.ndarray:
+    """Matched ``(K, 2)`` ``[detection, track]`` index pairs of a similarity matrix ``(N, T)``.
+
+    ``hungarian``: optimal assignment (``scipy.optimize.linear_sum_assignment``) on the whole matrix, then the
+    pairs with similarity below ``threshold`` are rejected (AB3DMOT's order). ``greedy``: pairs taken in
+    descending similarity (stable: ties by row-major index), each row and column once; only pairs >=
+    ``threshold`` are considered, which gives the same matches as AB3DMOT's match-all-then-reject.
+    """
+    n, t = sim.shape
+    if n == 0 or t == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if matcher == "hungarian":
+        r, c = linear_sum_assignment(sim, maximize=True)
+        ok = sim[r, c] >= threshold
+        return np.stack([r[ok], c[ok]], axis=1).astype(np.int64)
+    if matcher == "greedy":
+        flat = np.flatnonzero(sim.ravel() >= threshold)
+        if len(flat) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        flat = flat[np.argsort(-sim.ravel()[flat], kind="stable")]
+        rows, cols = np.divmod(flat, t)
+        if len(flat) == 1 or (len(np.unique(rows)) == len(rows) and len(np.unique(cols)) == len(cols)):
+            return np.stack([rows, cols], axis=1).astype(np.int64)  # no conflicts: every candidate is a match
+        used_r, used_c, out = set(), set(), []
+        for r, c in zip(rows.tolist(), cols.tolist()):
+            if r not in used_r and c not in used_c:
+                used_r.add(r)
+                used_c.add(c)
+                out.append((r, c))
+        return np.array(out, dtype=np.int64).reshape(-1, 2)
+    raise ValueError(f"unknown matcher {matcher!r}")
+
+
+def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray, yaw_index: int) -> np.ndarray:
+    """Mahalanobis distance ``(N, T)`` of measurements ``z (N, M)`` from predicted measurements ``z_pred (T, M)``
+    under innovation covariances ``S (T, M, M)`` (``H P H^T + R``).
+
+    The yaw innovation (column ``yaw_index``) is taken modulo pi, within [-pi/2, pi/2], as the orientation
+    correction does before an update, so a detection facing backwards is as close as one facing forwards.
+    """
+    N, T = len(z), len(z_pred)
+    if N == 0 or T == 0:
+        return np.zeros((N, T))
+    y = z[:, None, :] - z_pred[None, :, :]  # (N, T, M)
+    y[..., yaw_index] = wrap_angle(2.0 * y[..., yaw_index]) / 2.0
+    s_inv = np.linalg.inv(S)  # (T, M, M)
+    d2 = np.einsum("ntm,tmk,ntk->nt", y, s_inv, y)
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.ndarray) -> np.ndarray:
+    """Two-stage matching (ByteTrack): detections with ``high (N,)`` True are matched first against every track,
+    then the others against the tracks left unmatched; same similarity, gate and matcher in both stages.
+
+    A track taken by a high-score detection is never offered to a low-score one. Returns ``(K, 2)``
+    ``[detection, track]`` pairs.
+    """
+    hi, lo = np.flatnonzero(high), np.flatnonzero(~high)
+    m1 = match(sim[hi], threshold, matcher)
+    m1[:, 0] = hi[m1[:, 0]]
+    free = np.ones(sim.shape[1], bool)
+    free[m1[:, 1]] = False
+    tf = np.flatnonzero(free)
+    m2 = match(sim[np.ix_(lo, tf)], threshold, matcher)
+    m2 = np.stack([lo[m2[:, 0]], tf[m2[:, 1]]], axis=1).astype(np.int64).reshape(-1, 2)
+    return np.concatenate([m1, m2])
+
+
+def match_within_gates(dist: np.ndarray, gates: np.ndarray) -> np.ndarray:
+    """Optimal assignment minimising the total distance ``dist (N, T)`` among pairs with ``dist <= gates (T,)``
+    (each track its own gate); ``(K, 2)`` ``[detection, track]`` pairs, none outside its gate."""
+    ok = dist <= gates[None, :]
+    if not ok.any():
+        return np.zeros((0, 2), dtype=np.int64)
+    rows, cols = np.flatnonzero(ok.any(axis=1)), np.flatnonzero(ok.any(axis=0))
+    sub, sub_ok = dist[np.ix_(rows, cols)], ok[np.ix_(rows, cols)]
+    big = 1.0 + 2.0 * float(np.abs(sub[sub_ok]).max()) * max(sub.shape)  # worse than any feasible assignment
+    r, c = linear_sum_assignment(np.where(sub_ok, sub, big))
+    keep = sub_ok[r, c]
+    return np.stack([rows[r[keep]], cols[c[keep]]], axis=1).astype(np.int64)

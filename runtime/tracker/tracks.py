@@ -1,0 +1,194 @@
+"""The tracks of one class and their life cycle: predict, associate, update, birth, lost, death.
+
+State and Kalman filter: :class:`runtime.kalman.BatchedKalman` (one row per track); association:
+:mod:`runtime.tracker.association`. A track is *active* until it misses ``n_term`` consecutive steps; then it is
+deleted, or, with ``lost_max_age_s > 0``, *lost*: it keeps predicting, is not reported, and can be recovered by a
+detection near its prediction (a BEV centre-distance gate growing with the time lost) before any birth, keeping
+its id, until ``lost_max_age_s`` seconds after its last match.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..kalman import BatchedKalman, KalmanNoise, wrap_angle
+from .association import mahalanobis, match, match_two_stage, match_within_gates, similarity
+from .params import TrackerParams
+
+__all__ = ["ClassTracks"]
+
+# Measurement (x, y, z, yaw, l, w, h) from a box (x, y, z, l, w, h, yaw), and the 2D measurement (x, y, yaw, l, w).
+_MEAS_3D = np.array([0, 1, 2, 6, 3, 4, 5])
+_MEAS_2D = np.array([0, 1, 6, 3, 4])
+# Box (x, y, z, l, w, h, yaw) from the 3D state (x, y, z, yaw, l, w, h, ...).
+_BOX_FROM_3D = np.array([0, 1, 2, 4, 5, 6, 3])
+_EMPTY_PAIRS = np.zeros((0, 2), dtype=np.int64)
+
+
+class ClassTracks:
+    """The tracks of one class: a :class:`BatchedKalman` and per-track arrays aligned with its rows.
+
+    ``meta (T, 5)`` int64 columns id, hits, age, time_since_update (steps), confirmed-by-score flag;
+    ``extra (T, 4)`` float columns score of the last matched detection, running means of the matched detections'
+    z and h (m, used in 2D mode), time of the last match (s).
+    """
+
+    ID, HITS, AGE, TSU, CONF = range(5)
+    SCORE, ZMEAN, HMEAN, T_UPDATE = range(4)
+
+    def __init__(self, params: TrackerParams, noise: KalmanNoise | None) -> None:
+        self.p = params
+        self.kf = BatchedKalman(params.mode, noise if noise is not None else params.noise(), params.dt_nominal)
+        self.is_2d = params.mode == "2d"
+        self.meas_idx = _MEAS_2D if self.is_2d else _MEAS_3D
+        self.yaw = self.kf.yaw_index
+        self.gate = params.iou_threshold if params.matcher == "greedy" and params.metric.startswith("giou") else None
+        distance = params.metric.startswith(("dist", "mahalanobis"))
+        self.thr = -params.iou_threshold if distance else params.iou_threshold
+        self.meta = np.zeros((0, 5), np.int64)
+        self.extra = np.zeros((0, 4))
+
+    def __len__(self) -> int:
+        return len(self.meta)
+
+    def boxes(self) -> np.ndarray:
+        """Current boxes ``(T, 7)`` of the tracks (project convention)."""
+        x = self.kf.x
+        if not self.is_2d:
+            return x[:, _BOX_FROM_3D]
+        e = self.extra
+        return np.column_stack([x[:, 0], x[:, 1], e[:, 1], x[:, 3], x[:, 4], e[:, 2], x[:, 2]])
+
+    def velocities(self) -> np.ndarray:
+        """``(T, 3)`` m/s."""
+        x = self.kf.x
+        if not self.is_2d:
+            return x[:, 7:10]
+        return np.column_stack([x[:, 5], x[:, 6], np.zeros(len(x))])
+
+    def lost_mask(self) -> np.ndarray:
+        """Tracks in the lost pool (``n_term`` or more consecutive misses, not yet deleted)."""
+        return self.meta[:, self.TSU] >= self.p.n_term
+
+    # ------------------------------------------------------------------------------------------ the step
+    def step(self, dets: np.ndarray, scores: np.ndarray, dt: float, t: float, next_id: int) -> int:
+        """Predict, associate, recover lost tracks, update, birth (death and reporting are done by the caller);
+        ``t`` is the step's time (s). Returns the next free id."""
+        T = len(self.meta)
+        active = ~self.lost_mask()  # before this step's miss count
+        if T:
+            self.kf.predict(dt)
+            self.meta[:, self.AGE:self.TSU + 1] += 1
+        matches = self._associate(dets, scores, np.flatnonzero(active))
+        unmatched = np.ones(len(dets), bool)
+        unmatched[matches[:, 0]] = False
+        if self.p.lost_max_age_s > 0 and unmatched.any() and not active.all():
+            rec = self._recover(dets, np.flatnonzero(unmatched), np.flatnonzero(active), np.flatnonzero(~active), t)
+            matches = np.concatenate([matches, rec])
+            unmatched[rec[:, 0]] = False
+        if len(matches):
+            self._update(matches[:, 1], dets[matches[:, 0]], scores[matches[:, 0]], t)
+        if self.p.birth_score is not None:
+            unmatched &= scores >= self.p.birth_score
+        if unmatched.any():
+            next_id = self._birth(dets[unmatched], scores[unmatched], t, next_id)
+        return next_id
+
+    def _associate(self, dets: np.ndarray, scores: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Match detections with the tracks ``rows`` -> ``(K, 2)`` [detection, track row] pairs."""
+        p = self.p
+        if len(dets) == 0 or len(rows) == 0:
+            return _EMPTY_PAIRS
+        if p.metric.startswith("mahalanobis"):
+            m = self.kf.meas_dim
+            S = self.kf.P[rows, :m, :m] + self.kf.r
+            sim = -mahalanobis(dets[:, self.meas_idx], self.kf.x[rows, :m], S, self.yaw)
+        else:
+            sim = similarity(p.metric, dets, self.boxes()[rows], self.gate)
+        if p.two_stage_score is None:
+            pairs = match(sim, self.thr, p.matcher)
+        else:
+            pairs = match_two_stage(sim, self.thr, p.matcher, scores >= p.two_stage_score)
+        pairs[:, 1] = rows[pairs[:, 1]]
+        return pairs
+
+    def _recover(self, dets: np.ndarray, free: np.ndarray, active: np.ndarray, lost: np.ndarray,
+                 t: float) -> np.ndarray:
+        """Match the unmatched detections ``free`` with the lost tracks ``lost`` by BEV centre distance, gate
+        ``lost_gate_m + lost_gate_speed * time lost`` -> ``(K, 2)`` [detection, track row] pairs.
+
+        A detection within ``lost_gate_m`` of an ``active`` track's prediction is not offered: it is that track's
+        person seen badly (or a duplicate), and giving it to a lost track would make two tracks of one person."""
+        p = self.p
+        if len(active):
+            d = dets[free, None, :2] - self.kf.x[None, active, :2]
+            free = free[~((d * d).sum(axis=2) < p.lost_gate_m ** 2).any(axis=1)]
+            if len(free) == 0:
+                return _EMPTY_PAIRS
+        d = dets[free, None, :2] - self.kf.x[None, lost, :2]
+        dist = np.sqrt((d * d).sum(axis=2))
+        gates = p.lost_gate_m + p.lost_gate_speed * np.maximum(t - self.extra[lost, self.T_UPDATE], 0.0)
+        pairs = match_within_gates(dist, gates)
+        return np.stack([free[pairs[:, 0]], lost[pairs[:, 1]]], axis=1).astype(np.int64).reshape(-1, 2)
+
+    def _update(self, ti: np.ndarray, md: np.ndarray, ms: np.ndarray, t: float) -> None:
+        """Correct tracks ``ti`` with their matched detections ``md (K, 7)`` of scores ``ms (K,)`` at time ``t``."""
+        p = self.p
+        z = md[:, self.meas_idx]
+        yaw_k = self.yaw
+        pred = self.kf.x[ti, yaw_k]
+        obs = wrap_angle(z[:, yaw_k])
+        flip = np.abs(wrap_angle(obs - pred)) > np.pi / 2
+        if flip.any():
+            if p.orientation_flip == "detection":
+                obs = np.where(flip, obs + np.pi, obs)
+            else:  # AB3DMOT: the track's predicted yaw turns by pi
+                pred = np.where(flip, wrap_angle(pred + np.pi), pred)
+                self.kf.x[ti, yaw_k] = pred
+        z[:, yaw_k] = pred + wrap_angle(obs - pred)  # innovation within [-pi/2, pi/2]
+        self.kf.update(ti, z)
+        meta = self.meta
+        meta[ti, self.HITS] += 1
+        meta[ti, self.TSU] = 0
+        if p.confirm_score is not None:
+            meta[ti, self.CONF] |= ms >= p.confirm_score
+        self.extra[ti, self.SCORE] = ms
+        self.extra[ti, self.T_UPDATE] = t
+        if self.is_2d:
+            self.extra[ti, 1:3] += (md[:, [2, 5]] - self.extra[ti, 1:3]) / meta[ti, 1:2]
+
+    def _birth(self, nd: np.ndarray, ns: np.ndarray, t: float, next_id: int) -> int:
+        """Start one tentative track per detection ``nd (n, 7)``; returns the next free id."""
+        n_new = len(nd)
+        self.kf.initiate(nd[:, self.meas_idx])
+        meta = np.zeros((n_new, 5), np.int64)
+        meta[:, self.ID] = np.arange(next_id, next_id + n_new)
+        meta[:, self.HITS] = 1
+        if self.p.confirm_score is not None:
+            meta[:, self.CONF] = ns >= self.p.confirm_score
+        extra = np.column_stack([ns, nd[:, 2], nd[:, 5], np.full(n_new, t)])
+        T = len(self.meta)
+        self.meta = np.concatenate([self.meta, meta]) if T else meta
+        self.extra = np.concatenate([self.extra, extra]) if T else extra
+        return next_id + n_new
+
+    # ------------------------------------------------------------------------------- reporting and death
+    def report_mask(self, frame_count: int) -> np.ndarray:
+        """Tracks to report: active, and confirmed (``n_init`` hits or a score >= ``confirm_score``) unless the
+        tracker is in its first ``n_init`` steps (AB3DMOT's rule)."""
+        p = self.p
+        ok = self.meta[:, self.TSU] < p.n_term
+        if frame_count > p.n_init:
+            ok &= (self.meta[:, self.HITS] >= p.n_init) | (self.meta[:, self.CONF] > 0)
+        return ok
+
+    def remove_dead(self, t: float) -> None:
+        """Delete the tracks that missed ``n_term`` consecutive steps and, with a lost pool, whose last match is
+        more than ``lost_max_age_s`` seconds before ``t``."""
+        dead = self.lost_mask()
+        if self.p.lost_max_age_s > 0 and dead.any():
+            dead &= t - self.extra[:, self.T_UPDATE] > self.p.lost_max_age_s
+        if not dead.any():
+            return
+        alive = ~dead
+        self.kf.keep(alive)
+        self.meta, self.extra = self.meta[alive], self.extra[alive]
