@@ -67,3 +67,68 @@ def test_tracking_result_files_and_missing_or_empty(root: Path, tmp_path: Path, 
     assert res["thesis"]["3d@0.25"]["operating_point"]["recall"] == 0.0
     assert "no detections" in caplog.text
     assert len(KittiTrackingSequence(root, "0010").frames) == 294
+
+
+def test_cli_refuses_missing_inputs(tmp_path: Path, capsys) -> None:
+    from evaluation.kitti_tracking import main
+
+    for argv, msg in (([" --kitti-root", str(tmp_path / "nope")], "no such folder"),
+                      (["--kitti-root", str(tmp_path)], "no label_02/")):
+        with pytest.raises(SystemExit) as e:
+            main([a.strip() for a in argv])
+        assert e.value.code == 2 and msg in capsys.readouterr().err
+    (tmp_path / "label_02").mkdir()
+    (tmp_path / "label_02" / "0001.txt").write_text("")
+    with pytest.raises(SystemExit):
+        main(["--kitti-root", str(tmp_path), "--dets", str(tmp_path / "dets")])
+    assert "--dets" in capsys.readouterr().err
+    (tmp_path / "dets").mkdir()
+    with pytest.raises(SystemExit):
+        main(["--kitti-root", str(tmp_path), "--dets", str(tmp_path / "dets")])
+    assert "calib/0001.txt is missing" in capsys.readouterr().err
+
+
+def test_cli_refuses_configs_for_result_files(root: Path, tmp_path: Path, capsys) -> None:
+    from evaluation.kitti_tracking import main
+
+    lines = [ln for ln in (root / "label_02" / "0010.txt").read_text().splitlines() if " Pedestrian " in ln]
+    (tmp_path / "0010.txt").write_text("\n".join(ln + " 0.9" for ln in lines) + "\n")
+    with pytest.raises(SystemExit):
+        main(["--kitti-root", str(root), "--dets", str(tmp_path), "--sequences", "0010", "--configs", "ab3dmot"])
+    assert "tracking results" in capsys.readouterr().err
+    out = tmp_path / "r.json"
+    assert main(["--kitti-root", str(root), "--dets", str(tmp_path), "--sequences", "0010", "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "FP" in table and "FN" in table and "GT" in table
+
+
+def test_kitti_ped_beats_ab3dmot_on_the_dev_sequences(root: Path) -> None:
+    """The kitti_ped preset's acceptance on the dev sequences (docs/tracker.md): >= 3 sAMOTA points above ab3dmot
+    at 3D IoU 0.25 and 0.5, no more ID switches."""
+    from evaluation.kitti_tracking import evaluate_kitti_tracking
+
+    res = evaluate_kitti_tracking(root, root / "detections" / "pointrcnn_Pedestrian", ["0001", "0010", "0015"],
+                                  ["ab3dmot", "kitti_ped"])
+    for key in ("3d@0.25", "3d@0.50"):
+        a, k = res["ab3dmot"][key], res["kitti_ped"][key]
+        assert k["sAMOTA"] >= a["sAMOTA"] + 0.03, key
+        assert k["best"]["ids"] <= a["best"]["ids"], key
+
+
+def test_hydra_sweep_writes_one_table(root: Path, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    sweep = tmp_path / "sweep"
+    res = subprocess.run([sys.executable, str(repo / "eval.py"), "-m", f"eval.kitti_tracking_root={root}",
+                          "eval.kitti_tracking_sequences=[0015]", "runtime/tracker=ab3dmot",
+                          "runtime.tracker.lost_max_age_s=0,2", f"hydra.sweep.dir={sweep}",
+                          f"work_dir={tmp_path / 'work'}"], capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = (sweep / "sweep_table.md").read_text()
+    assert "runtime.tracker.lost_max_age_s=0" in table and "runtime.tracker.lost_max_age_s=2" in table
+    assert "best (mean sAMOTA" in table
+    for job in ("0", "1"):
+        r = json.loads((sweep / job / "kitti_tracking.json").read_text())
+        assert r["runtime.tracker"]["3d@0.25"]["sAMOTA"] > 0.5
