@@ -4,6 +4,8 @@ Usage::
 
     python -m datasets.replay --export-dir outputs/export --sequence data/robot/seq_000 --out outputs/replay
     python -m datasets.replay --export-dir outputs/export --bag run.bag --out outputs/replay --frames 200 --lidar-only
+    python -m datasets.replay --export-dir outputs/export --sequence SEQ --out OUT --mcap OUT/run.mcap   # ROS 2 bag
+    python -m datasets.replay --export-dir outputs/export --sequence SEQ --out OUT --live --realtime   # Foxglove
 
 Input: a robot-format sequence folder (:mod:`datasets.robot_format`; its own ``calib/rig.json`` is the rig unless
 ``--rig`` is given) or a rosbag, first converted into ``OUT/bag_import/<bag name>`` by
@@ -14,8 +16,10 @@ Outputs: see :mod:`runtime.replay` (``tracks.csv``, ``bev/``, ``summary.json``);
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
+import time
 from pathlib import Path
 from typing import Iterator, Sequence
 
@@ -90,8 +94,27 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--video", action="store_true", help="write OUT/bev.mp4 instead of PNGs")
     ap.add_argument("--no-bev", action="store_true", help="write no images")
     ap.add_argument("--bev-range", type=float, default=12.0, help="half-width of the BEV view (m)")
+    ap.add_argument("--mcap", type=Path, default=None,
+                    help="also write a ROS 2 bag in MCAP (folder OUT, file OUT/OUT.mcap; 'run.mcap' -> run/run.mcap): "
+                         "cloud, detection and track markers, typed tracks, TF, camera images (docs/robot.md)")
+    ap.add_argument("--live", action="store_true", help="serve the same channels live to Foxglove (WebSocket)")
+    ap.add_argument("--live-port", type=int, default=8765, help="--live: port on 127.0.0.1 (0: a free one)")
+    ap.add_argument("--live-host", default="127.0.0.1", help="--live: address to bind (0.0.0.0 for other machines)")
+    ap.add_argument("--realtime", action="store_true", help="pace the frames at their timestamps (for --live)")
     ap.add_argument("--log-level", default="INFO")
     return ap.parse_args(argv)
+
+
+def _paced(frames: Iterator[tuple[str, Frame]]) -> Iterator[tuple[str, Frame]]:
+    """Yield the frames no faster than their timestamps (wall clock), as a live sensor would."""
+    t0 = s0 = None
+    for fid, f in frames:
+        if t0 is None:
+            t0, s0 = time.monotonic(), f.timestamp
+        wait = (f.timestamp - s0) - (time.monotonic() - t0)
+        if wait > 0:
+            time.sleep(wait)
+        yield fid, f
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -105,9 +128,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         rig = RigCalib.load(args.rig)
     lidar = True if args.lidar_only else (False if args.camera_only else None)
     camera = True if args.camera_only else (False if args.lidar_only else None)
-    with Pipeline.from_export(args.export_dir, rig=rig, enable_lidar=lidar, enable_camera=camera) as pipeline:
+    with contextlib.ExitStack() as stack:
+        pipeline = stack.enter_context(Pipeline.from_export(args.export_dir, rig=rig, enable_lidar=lidar,
+                                                            enable_camera=camera))
+        sinks = []
+        if args.mcap is not None:
+            from runtime.viz.sinks import McapBag
+
+            sinks.append(stack.enter_context(McapBag(args.mcap, rig)))
+        if args.live:
+            from runtime.viz.sinks import LiveView
+
+            sinks.append(stack.enter_context(LiveView(rig, port=args.live_port, host=args.live_host)))
+        if args.realtime:
+            frames = _paced(frames)
         summary = replay(frames, pipeline, args.out, bev=not args.no_bev, video=args.video,
-                         bev_range=args.bev_range)
+                         bev_range=args.bev_range, sinks=sinks)
     sys.stdout.write(format_latency(summary["latency_ms"]) + "\n")
     sys.stdout.write(f"{summary['frames']} frames, {summary['track_rows']} track rows, skips {summary['skips']}; "
                      f"wrote {args.out}\n")

@@ -177,6 +177,8 @@ class TrackerClassConfig:
     noise_p0: Optional[List[float]] = None
     noise_q: Optional[List[float]] = None
     noise_r: Optional[List[float]] = None
+    max_age_s: Optional[float] = None
+    reset_gap_s: Optional[float] = None
 
 
 def _check_tracker(k: str, t: Any) -> None:
@@ -195,8 +197,10 @@ def _check_tracker(k: str, t: Any) -> None:
         check_range(f"{k}.iou_threshold", t.iou_threshold, -1.0 if t.metric.startswith("giou") else 0.0, 1.0)
     else:
         check_range(f"{k}.iou_threshold", t.iou_threshold, 0.0, lo_open=True)
-    for n in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed"):
+    for n in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s"):
         check_range(f"{k}.{n}", getattr(t, n), 0.0)
+    if t.max_age_s is not None:
+        check_range(f"{k}.max_age_s", t.max_age_s, 0.0, lo_open=True)
     for n, size in (("noise_p0", 10), ("noise_q", 10), ("noise_r", 7)):
         v = getattr(t, n)
         if v is not None and len(v) not in (size, size * size):
@@ -257,6 +261,14 @@ class TrackerConfig:
     noise_p0: Optional[List[float]] = None
     noise_q: Optional[List[float]] = None
     noise_r: Optional[List[float]] = None
+    #: Ageing in time: a track unmatched for longer than this (s) counts as having missed ``n_term`` sweeps (not
+    #: reported; deleted, or moved to the lost pool) however few sweeps came, so a sensor gap cannot leave a stale
+    #: track reported; ``null``: ``n_term * dt_nominal`` (0.3 s for the presets; with sweeps at ``dt_nominal``
+    #: the sweep rule and the time rule agree exactly).
+    max_age_s: Optional[float] = None
+    #: A gap between two sweeps longer than this (s) drops every track (ids continue), with a warning, and the
+    #: tracker starts over (its first ``n_init`` sweeps report every track, as AB3DMOT's start); 0: never.
+    reset_gap_s: float = 2.0
     #: Per-class overrides, e.g. ``{Pedestrian: {n_term: 5}}``; classes not listed use the fields above.
     per_class: Dict[str, TrackerClassConfig] = field(default_factory=dict)
 
@@ -273,7 +285,8 @@ class TrackerConfig:
 
 _TRACKER_CLASS_FIELDS = ("n_init", "n_term", "iou_threshold", "metric", "matcher", "mode", "kalman",
                          "orientation_flip", "dt_nominal", "confirm_score", "two_stage_score", "birth_score",
-                         "lost_max_age_s", "lost_gate_m", "lost_gate_speed", "noise_p0", "noise_q", "noise_r")
+                         "lost_max_age_s", "lost_gate_m", "lost_gate_speed", "noise_p0", "noise_q", "noise_r",
+                         "max_age_s", "reset_gap_s")
 
 
 @dataclass
@@ -307,9 +320,24 @@ class PipelineConfig:
     #: A sweep that fuses no camera result (no images, every camera skipped, async with none fresh) is fused as
     #: the LiDAR-only pipeline (the lower bound of ``fusion.lidar_range`` taken as 0: no camera saw the near range).
     camera_gap_lidar_only: bool = True
+    #: Metres per unit of the depth images (RealSense's default 0.001: uint16 millimetres; 0.0001 for its
+    #: 0.1 mm setting; 1.0 for float metres). Images are converted to millimetres before the conversion.
+    depth_scale: float = 0.001
+    #: A camera whose depth frame has its median valid depth (m, after ``depth_scale``) outside this range is
+    #: skipped this frame (counted ``implausible_depth``, a warning naming the camera and the likely unit): the
+    #: D455 measures 0.4-6 m well, a room rarely gives a median outside 0.2-15 m.
+    depth_plausible_m: List[float] = field(default_factory=lambda: [0.2, 15.0])
+    #: Clouds with more points than this (merged or accumulated clouds) are subsampled uniformly to it (counted
+    #: ``too_many_points``, warned); an OS1-64 sweep has at most 131,072 points (2048 x 64 mode).
+    max_points: int = 300000
 
     def __post_init__(self) -> None:
         check_range(f"{self.KEY}.latency_window", self.latency_window, 1)
+        check_range(f"{self.KEY}.depth_scale", self.depth_scale, 0.0, lo_open=True)
+        check_len(f"{self.KEY}.depth_plausible_m", self.depth_plausible_m, 2)
+        if not 0.0 <= self.depth_plausible_m[0] < self.depth_plausible_m[1]:
+            fail(f"{self.KEY}.depth_plausible_m", list(self.depth_plausible_m), "expected 0 <= min < max (m)")
+        check_range(f"{self.KEY}.max_points", self.max_points, 1)
         check_choice(f"{self.KEY}.depth_method", self.depth_method, ("uv_hough", "naive"))
         check_choice(f"{self.KEY}.camera_mode", self.camera_mode, ("sync", "async"))
         check_range(f"{self.KEY}.camera_max_age", self.camera_max_age, 0.0)

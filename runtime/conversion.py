@@ -467,7 +467,8 @@ def convert_boxes(boxes_uvwh: np.ndarray, scores: np.ndarray, depth_mm: np.ndarr
 
 
 def convert_all_cameras(per_camera_boxes: Sequence[Any], depths: Sequence[np.ndarray | None], rig: RigCalib,
-                        params: ConversionParams, method: str = "uv_hough") -> ConversionResult:
+                        params: ConversionParams, method: str = "uv_hough",
+                        log_level: int = logging.WARNING) -> ConversionResult:
     """Lift the boxes of every camera of the rig; cameras with a missing or malformed depth image are skipped.
 
     Args:
@@ -478,9 +479,12 @@ def convert_all_cameras(per_camera_boxes: Sequence[Any], depths: Sequence[np.nda
         rig: the rig calibration (cameras and LiDAR height).
         params: conversion parameters.
         method: ``"uv_hough"`` or ``"naive"``.
+        log_level: level of the per-camera skip messages.
     Returns:
         A :class:`ConversionResult`: all boxes in the LiDAR frame, their scores, source camera and box indices,
-        and each camera's status. A skipped camera logs a warning naming it (and, for a wrong size, both sizes).
+        and each camera's status. A skipped camera's ``messages`` entry names it (and, for a wrong size, both
+        sizes) and is logged at ``log_level``; :class:`runtime.pipeline.Pipeline` passes DEBUG and warns itself,
+        rate-limited, as for every per-frame condition.
     Raises:
         ValueError: ``per_camera_boxes`` or ``depths`` do not have one entry per camera, or an unknown method.
     """
@@ -497,14 +501,14 @@ def convert_all_cameras(per_camera_boxes: Sequence[Any], depths: Sequence[np.nda
         boxes, scores = _split_detections(det, f"convert_all_cameras: camera {cam.name!r}")
         if depth is None:
             msg = f"camera {cam.name!r}: no depth image this frame; its {len(boxes)} boxes are skipped"
-            logger.warning(msg)
+            logger.log(log_level, msg)
             result.status[cam.name], result.messages[cam.name] = STATUS_MISSING_DEPTH, msg
             continue
         try:
             b3, s3, keep = convert_boxes(boxes, scores, depth, cam, params, method, lidar_height=rig.lidar_height)
         except DepthImageError as exc:
             msg = f"{exc}; its {len(boxes)} boxes are skipped"
-            logger.warning(msg)
+            logger.log(log_level, msg)
             result.status[cam.name], result.messages[cam.name] = STATUS_BAD_DEPTH, msg
             continue
         result.status[cam.name] = STATUS_OK

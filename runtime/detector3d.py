@@ -116,6 +116,8 @@ class Detector3D:
         self.session, self.meta, self.path = session, meta, str(path)
         self.grid: PillarGrid = meta.grid
         self._buffers = PillarBuffers(meta.grid)  # reused input buffers; the lock makes calls one at a time
+        #: Non-empty pillars of the last cloud beyond the model's ``max_pillars`` (dropped; the pipeline warns).
+        self.last_pillars_dropped = 0
         self._lock = threading.Lock()
         self.params: PostProcess3DParams = meta.postprocess
         self.anchors = make_anchors(meta.grid, meta.anchor_spec, stride=meta.anchor_stride).reshape(-1, BOX_DIM)
@@ -152,6 +154,7 @@ class Detector3D:
                 inputs = self._buffers.build(points)
             except ValueError as exc:
                 raise ValueError(f"{self.path}: {exc}") from None
+            self.last_pillars_dropped = self._buffers.last_pillars_dropped
             if inputs is None:
                 return None
             outs = self.session.run(list(OUTPUT_NAMES), inputs)

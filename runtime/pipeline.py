@@ -51,11 +51,12 @@ import numpy as np
 
 from .boxes import BOX_DIM, transform_boxes
 from .calib import RigCalib, default_jackal_rig
-from .config import load_runtime_config, runtime_config_dict
+from .config import PipelineConfig, load_runtime_config, runtime_config_dict
 from .camera_worker import CameraJob, CameraResult, CameraWorker
 from .conversion import (METHODS, STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH, STATUS_OK, ConversionParams,
                          ConversionResult, convert_all_cameras)
 from .fusion import FusionParams, FusionResult, fuse, lidar_only_fusion
+from .ratelimit import RateLimitedLog
 from .points import MISSING_INTENSITY, clean_points, with_intensity
 from .tracker import TRACK_DTYPE, Tracker
 from .transforms import check_rigid, invert_se3
@@ -68,12 +69,9 @@ logger = logging.getLogger(__name__)
 #: Modules timed by :meth:`Pipeline.latency` (``det3d`` / ``det2d``: the detector call and its score threshold;
 #: ``total``: the whole step, input checks and point cleaning included).
 MODULES = ("det3d", "det2d", "conversion", "fusion", "tracking", "total")
-#: ``runtime.pipeline`` used when a runtime config has no such section (mirrors ``runtime.config.PipelineConfig``;
-#: a test checks that they agree).
-DEFAULT_PIPELINE: dict[str, Any] = {"enable_lidar": True, "enable_camera": True, "parallel": True,
-                                    "latency_window": 1000, "depth_method": "uv_hough", "camera_mode": "sync",
-                                    "camera_max_age": 0.1, "camera_policy": "all", "cameras_per_sweep": 1,
-                                    "camera_queue_size": 1, "camera_gap_lidar_only": True}
+#: ``runtime.pipeline`` used when a runtime config has no such section (``runtime.config.PipelineConfig``'s
+#: defaults).
+DEFAULT_PIPELINE: dict[str, Any] = asdict(PipelineConfig())
 #: ``runtime.pipeline.camera_mode`` / ``camera_policy`` choices.
 CAMERA_MODES = ("sync", "async")
 CAMERA_POLICIES = ("all", "round_robin")
@@ -96,7 +94,8 @@ class Frame:
             ``None``: no camera data at all.
         depths: one ``(H, W)`` uint16 depth image (mm, 0 = invalid) aligned to the colour image per camera,
             entries ``None`` when missing; ``None``: none at all.
-        pose: ``T_world_from_lidar`` (4 x 4 SE(3)): LiDAR-frame points -> world frame; ``None``: identity.
+        pose: ``T_world_from_lidar`` (4 x 4 SE(3)): LiDAR-frame points -> world frame; ``None``: the last pose
+            given (counted ``pose_missing``), or identity when no frame ever had one (a static rig).
     """
 
     timestamp: float
@@ -135,6 +134,9 @@ class PipelineParams:
             no fresh result) is fused as the LiDAR-only pipeline (lower bound of ``fusion.lidar_range`` 0); one
             that fuses some cameras only (round robin) applies that lower bound only to the LiDAR boxes those
             cameras looked at (box centre inside one of their images).
+        depth_scale: metres per depth-image unit (0.001: uint16 millimetres).
+        depth_plausible_m: ``[min, max]`` (m) of a depth frame's median valid depth; outside: camera skipped.
+        max_points: clouds with more points are subsampled uniformly to this many.
     """
 
     enable_lidar: bool
@@ -148,8 +150,19 @@ class PipelineParams:
     cameras_per_sweep: int
     camera_queue_size: int
     camera_gap_lidar_only: bool
+    depth_scale: float
+    depth_plausible_m: tuple
+    max_points: int
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "depth_plausible_m", tuple(float(v) for v in self.depth_plausible_m))
+        lo, hi = self.depth_plausible_m if len(self.depth_plausible_m) == 2 else (1.0, 0.0)
+        if not 0.0 <= lo < hi:
+            raise ValueError(f"PipelineParams.depth_plausible_m must be [min, max] m with 0 <= min < max, got "
+                             f"{list(self.depth_plausible_m)}")
+        if not (isinstance(self.depth_scale, (int, float)) and math.isfinite(self.depth_scale)
+                and self.depth_scale > 0):
+            raise ValueError(f"PipelineParams.depth_scale must be a number > 0 (m per unit), got {self.depth_scale!r}")
         for name in ("enable_lidar", "enable_camera", "parallel", "camera_gap_lidar_only"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"PipelineParams.{name} must be a bool, got {getattr(self, name)!r}")
@@ -166,7 +179,7 @@ class PipelineParams:
         age = self.camera_max_age
         if isinstance(age, bool) or not isinstance(age, (int, float)) or not (math.isfinite(age) and age >= 0):
             raise ValueError(f"PipelineParams.camera_max_age must be a finite number >= 0 (s), got {age!r}")
-        for name in ("cameras_per_sweep", "camera_queue_size"):
+        for name in ("cameras_per_sweep", "camera_queue_size", "max_points"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"PipelineParams.{name} must be an integer >= 1, got {v!r}")
@@ -198,6 +211,9 @@ class StepResult:
     fusion: FusionResult
     tracks: np.ndarray
     latency_ms: dict[str, float] = field(default_factory=dict)
+    #: camera index -> ``((K, 4) u, v, w, h px, (K,) scores)`` of the camera detector this step (sync mode; async:
+    #: empty, the detections belong to the worker's frames).
+    boxes2d: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 def _empty_boxes() -> tuple[np.ndarray, np.ndarray]:
@@ -260,6 +276,7 @@ class Pipeline:
         self.skips: Counter[str] = Counter()
         self.camera_skips: dict[str, Counter[str]] = {c.name: Counter() for c in rig.cameras}
         self._error_kinds: Counter[tuple[str, str]] = Counter()
+        self._warn = RateLimitedLog(logger)
         self._lat: dict[str, deque[float]] = {m: deque(maxlen=int(params.latency_window)) for m in MODULES}
         self._ages: deque[float] = deque(maxlen=int(params.latency_window))
         self._cam_counts: Counter[str] = Counter()
@@ -271,6 +288,7 @@ class Pipeline:
                         if is_async else None)
         self.last: StepResult | None = None
         self._tracks = np.zeros(0, TRACK_DTYPE)
+        self._last_pose: np.ndarray | None = None
 
     @staticmethod
     def _branch_on(what: str, enabled: bool, det: Any, name: str) -> bool:
@@ -374,6 +392,8 @@ class Pipeline:
             self._ages.clear()
             self._cam_counts.clear()
             self._error_kinds.clear()
+        self._warn.reset()
+        self._last_pose = None
         self._rr = 0
         self.last = None
 
@@ -418,17 +438,16 @@ class Pipeline:
         t, pose = self._check_frame(frame)
         last = self.tracker.last_timestamp
         if last is not None and t < last:
-            with self._lock:
-                self.skips["timestamp_backwards"] += 1
-            logger.warning("pipeline: frame at %.6f s is before the previous one (%.6f s): ignored, tracks kept",
-                           t, last)
+            self._skip("timestamp_backwards", f"frame at {t:.6f} s is before the previous one ({last:.6f} s): "
+                                              "ignored, tracks kept")
             return self.tracks
         lat: dict[str, float] = {}
         points = self._lidar_input(frame) if self.lidar_on else None
-        cams = self._schedule(self._camera_input(frame)) if self.camera_on else []
+        cam_depths = self._camera_input(frame) if self.camera_on else {}
+        cams = self._schedule(sorted(cam_depths))
         images = [frame.images[i] for i in cams] if cams else []  # type: ignore[index]
-        depths = [frame.depths[i] for i in cams] if cams else []  # type: ignore[index]
-        conv = None
+        depths = [cam_depths[i] for i in cams]
+        conv, dets = None, []
         if self._worker is not None:  # async: hand the images over, never wait for them
             if cams:
                 self._worker.submit(CameraJob(t, pose, cams, images, depths))
@@ -454,7 +473,7 @@ class Pipeline:
         self._tracks = tracks
         lat["total"] = (time.perf_counter() - t0) * 1e3
         self._record(lat)
-        self.last = StepResult(lb, ls, conv, fused, tracks.copy(), lat)
+        self.last = StepResult(lb, ls, conv, fused, tracks.copy(), lat, dict(zip(cams, dets)) if dets else {})
         return tracks
 
     def _check_frame(self, frame: Frame) -> tuple[float, np.ndarray]:
@@ -462,7 +481,14 @@ class Pipeline:
         t = float(frame.timestamp)
         if not math.isfinite(t):
             raise ValueError(f"Frame.timestamp={frame.timestamp!r}: must be finite (seconds)")
-        pose = np.eye(4) if frame.pose is None else check_rigid(frame.pose, "Frame.pose (T_world_from_lidar)")
+        if frame.pose is not None:
+            pose = check_rigid(frame.pose, "Frame.pose (T_world_from_lidar)")
+            self._last_pose = pose
+        elif self._last_pose is not None:  # a dropped pose message on a moving robot: hold the last one
+            pose = self._last_pose
+            self._skip("pose_missing", "no pose this frame: the last pose is used")
+        else:
+            pose = np.eye(4)  # never any pose: a static rig, the LiDAR frame is the world frame
         n = len(self.rig.cameras)
         for name in ("images", "depths"):
             items = getattr(frame, name)
@@ -476,14 +502,13 @@ class Pipeline:
                 self._lat[m].append(v)
 
     def _skip(self, reason: str, msg: str, camera: str | None = None) -> None:
-        """Count a skip; warn on its first occurrence (per camera) and every 100th after."""
+        """Count a skip; warn on its first occurrence (per camera) and every 100th after
+        (:class:`runtime.ratelimit.RateLimitedLog`)."""
         with self._lock:
             self.skips[reason] += 1
-            n = self.skips[reason]
             if camera is not None:
                 self.camera_skips[camera][reason] += 1
-                n = self.camera_skips[camera][reason]
-        (logger.warning if n == 1 or n % 100 == 0 else logger.debug)("pipeline: %s (%s, %d times)", msg, reason, n)
+        self._warn.log((reason, camera), "pipeline: %s", msg, name=reason)
 
     def _error(self, branch: str, what: str) -> None:
         """Count ``<branch>_error`` for the exception being handled; the traceback is logged the first time per
@@ -551,12 +576,20 @@ class Pipeline:
         return self._convert([], [], [])
 
     def _lidar_input(self, frame: Frame) -> np.ndarray | None:
-        """The cleaned ``(N, 4)`` float32 cloud, or ``None`` (counted skip) when missing, malformed or empty."""
+        """The cleaned ``(N, 4)`` float32 cloud, or ``None`` (counted skip) when missing, malformed or empty; a
+        cloud of more than ``max_points`` points is subsampled uniformly (every k-th point) first."""
         if frame.points is None:
             self._skip("missing_points", "no point cloud this frame: LiDAR branch skipped")
             return None
+        raw = frame.points
+        cap = self.params.max_points
+        if isinstance(raw, np.ndarray) and raw.ndim == 2 and len(raw) > cap:
+            k = -(-len(raw) // cap)
+            self._skip("too_many_points", f"point cloud of {len(raw)} points (runtime.pipeline.max_points={cap}): "
+                                          f"every {k}-th point used")
+            raw = raw[::k]
         try:
-            pts, _ = clean_points(frame.points, source="Frame.points")
+            pts, _ = clean_points(raw, source="Frame.points")
         except ValueError as exc:
             self._skip("bad_points", f"{exc}: LiDAR branch skipped")
             return None
@@ -569,9 +602,13 @@ class Pipeline:
                        f"{MISSING_INTENSITY} used (detections may be weaker)")
         return pts
 
-    def _camera_input(self, frame: Frame) -> list[int]:
-        """Indices of the cameras with a well-formed image and a depth image; the others are counted skips."""
-        used = []
+    def _camera_input(self, frame: Frame) -> dict[int, np.ndarray]:
+        """``{camera index: depth image in uint16 mm}`` of the cameras with a well-formed image and a plausible
+        depth image (``depth_scale`` applied); the others are counted skips."""
+        used: dict[int, np.ndarray] = {}
+        if frame.images is None and frame.depths is None:  # a sweep without camera data (cameras slower than
+            self._skip("no_camera_data", "no camera data this sweep (images = depths = None): LiDAR only")
+            return used                                    # the LiDAR, or a camera driver down): one count
         for i, cam in enumerate(self.rig.cameras):
             img = None if frame.images is None else frame.images[i]
             depth = None if frame.depths is None else frame.depths[i]
@@ -585,8 +622,39 @@ class Pipeline:
                 self._skip("bad_image", f"camera {cam.name!r}: image {shape} {getattr(img, 'dtype', '')} is not "
                            f"({cam.height}, {cam.width}, 3) uint8 RGB as calibrated: skipped", cam.name)
             else:
-                used.append(i)
+                mm = self._depth_mm(depth, cam.name)
+                if mm is not None:
+                    used[i] = mm
         return used
+
+    def _depth_mm(self, depth: Any, name: str) -> np.ndarray | None:
+        """One camera's depth image in uint16 millimetres (``depth_scale`` applied), or ``None`` (counted skip
+        ``implausible_depth``) when its median valid depth is outside ``depth_plausible_m``. Malformed images
+        are passed on unchanged for the conversion to report (``bad_depth``)."""
+        d = np.asarray(depth)
+        if d.ndim != 2 or not (np.issubdtype(d.dtype, np.integer) or np.issubdtype(d.dtype, np.floating)):
+            return depth
+        scale = self.params.depth_scale
+        if d.dtype != np.uint16 or scale != 0.001:
+            mm = d.astype(np.float32) * np.float32(scale * 1000.0)
+            mm[~np.isfinite(mm)] = 0.0
+            d = np.clip(np.rint(mm), 0, 65535).astype(np.uint16)
+        sample = d[::4, ::4]
+        valid = sample[sample > 0]
+        if len(valid) < 0.01 * sample.size:  # (almost) no measurement: nothing to judge, the conversion finds none
+            return d
+        med = float(np.median(valid)) * 1e-3
+        lo, hi = self.params.depth_plausible_m
+        if lo <= med <= hi:
+            return d
+        raw = med / scale  # the median in the image's own units
+        hints = [u for u in (1.0, 0.01, 0.001, 0.0001) if lo <= raw * u <= hi and u != scale]
+        hint = (f"; it looks like units of {hints[0]:g} m (set runtime.pipeline.depth_scale={hints[0]:g})" if hints
+                else "")
+        self._skip("implausible_depth", f"camera {name!r}: median valid depth {raw:.4g} units x depth_scale "
+                                        f"{scale:g} = {med:.3g} m, outside the plausible {lo:g}-{hi:g} m: skipped"
+                                        f"{hint}", name)
+        return None
 
     def _detect(self, points: np.ndarray | None, images: list[np.ndarray],
                 lat: dict[str, float]) -> tuple[tuple[np.ndarray, np.ndarray], list[tuple[np.ndarray, np.ndarray]]]:
@@ -615,6 +683,10 @@ class Pipeline:
         except Exception:  # a detector failure must not stop the robot: the camera branch goes on
             self._error("det3d", "LiDAR branch skipped this frame")
             return _empty_boxes()
+        dropped = int(getattr(self.det3d, "last_pillars_dropped", 0) or 0)
+        if dropped:
+            self._skip("pillars_saturated", f"the sweep has {dropped} more non-empty pillars than the model's "
+                                            "max_pillars: those were dropped (far / dense parts may be missed)")
         keep = scores >= self.lidar_score_threshold
         return boxes[keep], scores[keep]
 
@@ -641,13 +713,12 @@ class Pipeline:
         """Lift the boxes of the used cameras (``depths``: one per entry of ``cams``); ``camera_index`` refers to
         ``rig.cameras``."""
         sub = RigCalib(cameras=[self.rig.cameras[i] for i in cams], lidar_height=self.rig.lidar_height)
-        res = convert_all_cameras(dets, list(depths), sub, self.conversion, self.params.depth_method)
+        res = convert_all_cameras(dets, list(depths), sub, self.conversion, self.params.depth_method,
+                                  log_level=logging.DEBUG)  # warned below, rate-limited
         res.camera_index = np.asarray(cams, dtype=np.int64)[res.camera_index] if cams else res.camera_index
         for name, status in res.status.items():
-            if status in (STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH):  # conversion already warned, naming the camera
-                with self._lock:
-                    self.skips[status] += 1
-                    self.camera_skips[name][status] += 1
+            if status in (STATUS_BAD_DEPTH, STATUS_MISSING_DEPTH):  # the message names the camera
+                self._skip(status, res.messages.get(name, f"camera {name!r}: {status}"), name)
         return res
 
 

@@ -23,7 +23,7 @@ import json
 import logging
 from collections import deque
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -183,9 +183,13 @@ class _BevSink:
 
 
 def replay(frames: Iterable[tuple[str, Frame]], pipeline: Pipeline, out_dir: str | Path, bev: bool = True,
-           video: bool = False, bev_range: float = 12.0, bev_size: int = 800, fps: float = 10.0) -> dict[str, Any]:
+           video: bool = False, bev_range: float = 12.0, bev_size: int = 800, fps: float = 10.0,
+           sinks: Sequence[Any] = ()) -> dict[str, Any]:
     """Run ``pipeline`` over ``frames`` (``(frame_id, Frame)``); write ``tracks.csv``, the BEV images and
-    ``summary.json`` into ``out_dir``. Returns the summary (frames, track rows, skips, latency in ms)."""
+    ``summary.json`` into ``out_dir``. Returns the summary (frames, track rows, skips, latency in ms).
+
+    ``sinks``: objects with ``write_step(frame, pipeline.last or None, tracks)``, e.g. :class:`runtime.viz.sinks.
+    McapBag` and :class:`runtime.viz.sinks.LiveView`, called after every step."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     csv_out = TrackCsv(out / "tracks.csv")
@@ -197,6 +201,8 @@ def replay(frames: Iterable[tuple[str, Frame]], pipeline: Pipeline, out_dir: str
             before = pipeline.last
             tracks = pipeline.step(frame)
             csv_out.write(n - 1, fid, frame.timestamp, tracks)
+            for s in sinks:
+                s.write_step(frame, pipeline.last if pipeline.last is not before else None, tracks)
             if sink is not None:
                 sink.write(fid, _render(renderer, pipeline, frame, tracks, pipeline.last is not before, fid))
     finally:

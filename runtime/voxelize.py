@@ -347,6 +347,8 @@ class PillarBuffers:
         self.features = np.zeros(shape + (DECORATED_FEATURES,), np.float32)
         self.mask = np.zeros(shape, bool)
         self._written = np.zeros(0, np.int64)  # flat (pillar * T + slot) indices written by the last build
+        #: Non-empty pillars the last cloud had beyond ``max_pillars`` (not kept; 0 when none).
+        self.last_pillars_dropped = 0
 
     def build(self, points: np.ndarray) -> dict[str, np.ndarray] | None:
         """``{"features" (P, T, 10) float32, "mask" (P, T) bool, "means" (P, 3) float32, "coords" (P, 3) int64}``
@@ -362,7 +364,8 @@ class PillarBuffers:
         flat_features[self._written] = np.zeros((), _ROW)
         flat_mask[self._written] = False
         self._written = self._written[:0]
-        pillars, real = _grouped(points, self.grid)
+        pillars, real, n_total = _grouped(points, self.grid)
+        self.last_pillars_dropped = max(n_total - self.grid.max_pillars, 0)
         if pillars is None:
             return None
         p, t = _real_slots(pillars)
@@ -378,9 +381,10 @@ class PillarBuffers:
                 "coords": coords}
 
 
-def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.ndarray]:
+def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.ndarray, int]:
     """The pillars of ``points`` after cleaning and cropping (as ``pillar_inputs``), without their padded point
-    array (``Pillars.points`` is left empty), and the real points ``(n_real, 4)`` pillar-major.
+    array (``Pillars.points`` is left empty), the real points ``(n_real, 4)`` pillar-major, and the number of
+    non-empty pillars before the ``max_pillars`` cut.
 
     Column-wise passes only (1-D numpy ops are several times faster than ``(N, 4)`` axis reductions), the crop and
     the cell test share one float64 copy of each coordinate, and the points are gathered once at the end.
@@ -388,7 +392,7 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] < 4:
         if pts.size == 0:
-            return None, np.zeros((0, 4), np.float32)
+            return None, np.zeros((0, 4), np.float32), 0
         raise ValueError(f"expected an (N, 4) x, y, z, intensity point array (more columns: ignored), got shape "
                          f"{pts.shape}")
     pts = pts[:, :4].astype(np.float32, copy=False)
@@ -412,7 +416,7 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
     ids = np.take(cells[1], idx).astype(np.int64)
     idx, ids = _drop_zero_returns(pts, idx, ids, grid)  # clean_points' x = y = z = 0 rows
     if len(idx) == 0:
-        return None, np.zeros((0, 4), np.float32)
+        return None, np.zeros((0, 4), np.float32), 0
     T = grid.max_points_per_pillar
     c = _group_cells(ids, grid, None)
     num = np.minimum(c.counts[c.groups], T)
@@ -420,7 +424,8 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
     in_sorted = np.repeat(c.starts[c.groups] - off, num) + np.arange(int(num.sum()))
     pillars = Pillars(points=np.zeros((len(c.groups), T, 0), np.float32), coords=c.coords,
                       num_points=num.astype(np.int32))
-    return pillars, np.take(pts, np.take(idx, np.take(c.perm, in_sorted)), axis=0)  # take: ~8x a fancy row index
+    real = np.take(pts, np.take(idx, np.take(c.perm, in_sorted)), axis=0)  # take: ~8x a fancy row index
+    return pillars, real, len(c.starts)
 
 
 def _drop_zero_returns(pts: np.ndarray, idx: np.ndarray, ids: np.ndarray, grid: PillarGrid

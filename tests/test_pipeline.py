@@ -237,8 +237,8 @@ def test_missing_image_or_depth_skips_that_camera(pipe, caplog) -> None:
     assert sorted(pipe.last.conversion.camera_index.tolist()) == [0, 2, 4]
     assert "'cam1'" in caplog.text and "'cam3'" in caplog.text
     f = synthetic_frame(0.1)
-    f.images = f.depths = None  # no camera data at all: LiDAR goes on
-    assert len(pipe.step(f)) >= 1 and pipe.skips["missing_image"] == 6
+    f.images = f.depths = None  # no camera data at all: LiDAR goes on, one count (not one per camera)
+    assert len(pipe.step(f)) >= 1 and pipe.skips["missing_image"] == 1 and pipe.skips["no_camera_data"] == 1
 
 
 def test_wrong_size_depth_skips_that_camera_with_a_warning(pipe, caplog) -> None:

@@ -112,12 +112,14 @@ def test_kitti_same_tracks_as_reference(seq: str, preset: str) -> None:
 @pytest.mark.shared_data
 @pytest.mark.parametrize("preset", ["thesis", "ab3dmot_2d"])
 def test_kitti_same_tracks_as_reference_with_dropped_sweeps(preset: str) -> None:
-    """Every 5th sweep of 0015 lost (the tracker sees dt = 0.2 s there) and a duplicated timestamp."""
+    """Every 5th sweep of 0015 lost (the tracker sees dt = 0.2 s there) and a duplicated timestamp. The reference
+    ages tracks by sweeps only; with irregular sweeps the tracker's time rule (``max_age_s``) deletes a track
+    earlier than that (tests/test_tracker_options.py), so it is set out of reach here."""
     frames = kitti_frames("0015")
     keep = [k for k in range(len(frames)) if k % 5 != 3]
     times = [0.1 * k for k in keep]
     times[10] = times[9]  # two sweeps with the same stamp: dt = 0
-    stats = compare_with_reference(PRESETS[preset], [frames[k] for k in keep], times)
+    stats = compare_with_reference(PRESETS[preset].replace(max_age_s=1e9), [frames[k] for k in keep], times)
     assert stats["outputs"] > 100, stats
 
 

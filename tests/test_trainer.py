@@ -319,3 +319,76 @@ def test_worker_init_limits_blas_threads() -> None:
         blas = [p for p in threadpool_info() if p["user_api"] == "blas"]
         assert blas, "numpy links a BLAS library that threadpoolctl should see"
         assert all(p["num_threads"] == 1 for p in blas)
+
+
+def test_checkpoint_write_error_keeps_the_old_file(tmp_path, monkeypatch) -> None:
+    """An OSError during the write propagates as such; the old checkpoint stays, no temporary is left."""
+    import builtins
+    import errno
+
+    import torch
+
+    from training import checkpoint
+
+    path = tmp_path / "last.pt"
+    checkpoint.atomic_save({"step": 1, "model": {"w": torch.zeros(3)}}, path)
+    real_open = builtins.open
+
+    class FullDisk:
+        def __init__(self, f):
+            self.f = f
+
+        def write(self, data):
+            self.f.write(bytes(data)[:100])
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __getattr__(self, name):
+            return getattr(self.f, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+    def fake_open(file, mode="r", *a, **k):
+        f = real_open(file, mode, *a, **k)
+        return FullDisk(f) if "w" in mode and ".tmp." in str(file) else f
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    with pytest.raises(OSError) as e:
+        checkpoint.atomic_save({"step": 2, "model": {"w": torch.ones(1000)}}, path)
+    assert e.value.errno == errno.ENOSPC
+    monkeypatch.setattr(builtins, "open", real_open)
+    assert checkpoint.load_checkpoint(path)["step"] == 1  # the previous checkpoint is intact
+    assert not list(tmp_path.glob(".*.tmp.*"))  # no temporary left behind
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 200 KiB tmpfs (needs root and mount permission: skipped otherwise), unmounted afterwards."""
+    import shutil
+    import subprocess
+
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if shutil.which("mount") is None or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mnt)],
+                                                       capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_checkpoint_on_a_really_full_disk_raises_enospc(full_disk) -> None:
+    """A 400 KB checkpoint on a 200 KiB file system: the original OSError (ENOSPC). Before the in-memory
+    serialisation, torch's zip writer failed with "enforce fail at inline_container.cc ... unexpected pos"."""
+    import errno
+
+    from training import checkpoint
+
+    with pytest.raises(OSError) as e:
+        checkpoint.atomic_save({"step": 2, "model": {"w": torch.ones(100000)}}, full_disk / "last.pt")
+    assert e.value.errno == errno.ENOSPC
+    assert not list(full_disk.iterdir())  # neither a partial checkpoint nor a temporary

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import io
 import os
 import random
 from pathlib import Path
@@ -83,8 +84,15 @@ def _atomic_write(path: PathLike, write: Any) -> Path:
 
 
 def atomic_save(obj: Any, path: PathLike) -> Path:
-    """``torch.save(obj, path)`` so that ``path`` is never seen half-written (see the module docstring)."""
-    return _atomic_write(path, lambda f: torch.save(obj, f))
+    """``torch.save(obj, path)`` so that ``path`` is never seen half-written (see the module docstring).
+
+    The object is serialised in memory first and then written with one plain file write, so a full disk or any
+    other I/O failure raises the original ``OSError`` (e.g. ``ENOSPC``), not torch's zip writer's
+    "enforce fail ... unexpected pos"; the temporary file is removed and ``path`` keeps its previous content."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    data = buf.getbuffer()
+    return _atomic_write(path, lambda f: f.write(data))
 
 
 def atomic_write_text(text: str, path: PathLike) -> Path:

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..boxes import as_boxes
 from ..kalman import KalmanNoise
+from ..ratelimit import RateLimitedLog
 from .association import mahalanobis, match, match_two_stage, match_within_gates, similarity
 from .params import ANY_CLASS, MATCHERS, METRICS, MODES, ORIENTATION_FLIPS, TrackerParams, params_from_config
 from .tracks import ClassTracks
@@ -114,6 +115,7 @@ class Tracker:
         self.last_timestamp: float | None = None
         self._last_output = np.zeros(0, TRACK_DTYPE)
         self._warned: set[str] = set()
+        self._warn = RateLimitedLog(log)
 
     @property
     def num_tracks(self) -> int:
@@ -149,16 +151,24 @@ class Tracker:
         if cls_arr is not None and len(cls_arr) != len(b):
             raise ValueError(f"classes: expected {len(b)} values, got {len(cls_arr)}")
         if self.last_timestamp is not None and t < self.last_timestamp:
-            log.warning("tracker: timestamp %.6f s is before the previous one (%.6f s): sweep ignored, tracks kept",
-                        t, self.last_timestamp)
+            self._warn.log("timestamp_backwards", "tracker: timestamp %.6f s is before the previous one (%.6f s): "
+                           "sweep ignored, tracks kept", t, self.last_timestamp)
             return self._last_output.copy()
         dt = 0.0 if self.last_timestamp is None else t - self.last_timestamp
+        gap = min(p.reset_gap_s for p in self.params.values())
+        if gap > 0 and dt > gap and self._classes:
+            self._warn.log("gap_reset", "tracker: %.3g s since the previous sweep (more than reset_gap_s = %g s): "
+                           "every track dropped, ids continue; as after a start, the next n_init sweeps report "
+                           "every track", dt, gap)
+            self._classes = {}
+            self.frame_count = 0
         self.last_timestamp = t
         self.frame_count += 1
 
         finite = np.isfinite(b).all(axis=1) & np.isfinite(s)
         if not finite.all():
-            log.warning("tracker: %d detection(s) with non-finite values dropped", int((~finite).sum()))
+            self._warn.log("nonfinite", "tracker: %d detection(s) with non-finite values dropped",
+                           int((~finite).sum()))
             b, s = b[finite], s[finite]
             cls_arr = None if cls_arr is None else cls_arr[finite]
 

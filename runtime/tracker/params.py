@@ -63,6 +63,11 @@ class TrackerParams:
         noise_p0, noise_q, noise_r: custom Kalman noise replacing the ``kalman`` preset's matrix (per-frame
             units of :class:`runtime.kalman.KalmanNoise`): a diagonal (10, 10, 7 values) or a full matrix,
             row-major (100, 100, 49 values); None keeps the preset's.
+        max_age_s: a track unmatched for longer than this (s) is treated as having missed ``n_term`` steps
+            (deleted, or lost), however few sweeps came; None: ``n_term * dt_nominal`` (at the nominal rate the
+            step rule and the time rule agree exactly).
+        reset_gap_s: a gap between two sweeps longer than this (s) drops every track (ids continue) with a
+            warning, and the tracker starts over (AB3DMOT's start rule for the next ``n_init`` sweeps); 0: never.
     """
 
     n_init: int
@@ -83,6 +88,8 @@ class TrackerParams:
     noise_p0: Optional[tuple]
     noise_q: Optional[tuple]
     noise_r: Optional[tuple]
+    max_age_s: Optional[float]
+    reset_gap_s: float
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -111,7 +118,10 @@ class TrackerParams:
         for name in ("confirm_score", "two_stage_score", "birth_score"):
             if not _score_or_none(getattr(self, name)):
                 raise bad(name, "expected a finite score or None")
-        for name in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed"):
+        if self.max_age_s is not None and not (isinstance(self.max_age_s, (int, float)) and self.max_age_s > 0
+                                                and math.isfinite(self.max_age_s)):
+            raise bad("max_age_s", "expected seconds > 0 or None")
+        for name in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise bad(name, "expected a finite value >= 0")
@@ -124,6 +134,11 @@ class TrackerParams:
                 raise bad(name, f"expected {n} (diagonal) or {n * n} (row-major matrix) finite values")
             object.__setattr__(self, name, v)
         self.noise()  # symmetric, right shapes
+
+    @property
+    def max_age(self) -> float:
+        """Seconds without a match after which a track counts as missed out (see ``max_age_s``)."""
+        return float(self.max_age_s) if self.max_age_s is not None else self.n_term * self.dt_nominal
 
     # ------------------------------------------------------------------------------------------- noise
     def noise(self) -> KalmanNoise:
@@ -176,7 +191,8 @@ class TrackerParams:
     @classmethod
     def _published(cls, **fields: Any) -> "TrackerParams":
         off = dict(confirm_score=None, two_stage_score=None, birth_score=None, lost_max_age_s=0.0,
-                   lost_gate_m=1.0, lost_gate_speed=1.0, noise_p0=None, noise_q=None, noise_r=None)
+                   lost_gate_m=1.0, lost_gate_speed=1.0, noise_p0=None, noise_q=None, noise_r=None,
+                   max_age_s=None, reset_gap_s=2.0)
         return cls(**{**off, **fields})
 
     @classmethod

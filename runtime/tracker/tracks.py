@@ -22,6 +22,7 @@ _MEAS_2D = np.array([0, 1, 6, 3, 4])
 # Box (x, y, z, l, w, h, yaw) from the 3D state (x, y, z, yaw, l, w, h, ...).
 _BOX_FROM_3D = np.array([0, 1, 2, 4, 5, 6, 3])
 _EMPTY_PAIRS = np.zeros((0, 2), dtype=np.int64)
+_TIME_TOL = 1e-6  # s: timestamps k * dt apart round at ~1e-15 s; the time rule must not fire on rounding
 
 
 class ClassTracks:
@@ -46,6 +47,8 @@ class ClassTracks:
         self.thr = -params.iou_threshold if distance else params.iou_threshold
         self.meta = np.zeros((0, 5), np.int64)
         self.extra = np.zeros((0, 4))
+        self.max_age = params.max_age + _TIME_TOL
+        self.t = -np.inf  # time of the current step (s)
 
     def __len__(self) -> int:
         return len(self.meta)
@@ -66,8 +69,9 @@ class ClassTracks:
         return np.column_stack([x[:, 5], x[:, 6], np.zeros(len(x))])
 
     def lost_mask(self) -> np.ndarray:
-        """Tracks in the lost pool (``n_term`` or more consecutive misses, not yet deleted)."""
-        return self.meta[:, self.TSU] >= self.p.n_term
+        """Tracks in the lost pool (``n_term`` or more consecutive misses, or unmatched for longer than
+        ``max_age``; not yet deleted)."""
+        return (self.meta[:, self.TSU] >= self.p.n_term) | (self.t - self.extra[:, self.T_UPDATE] > self.max_age)
 
     # ------------------------------------------------------------------------------------------ the step
     def step(self, dets: np.ndarray, scores: np.ndarray, dt: float, t: float, next_id: int) -> int:
@@ -75,6 +79,7 @@ class ClassTracks:
         ``t`` is the step's time (s). Returns the next free id."""
         T = len(self.meta)
         active = ~self.lost_mask()  # before this step's miss count
+        self.t = t
         if T:
             self.kf.predict(dt)
             self.meta[:, self.AGE:self.TSU + 1] += 1
@@ -173,10 +178,10 @@ class ClassTracks:
 
     # ------------------------------------------------------------------------------- reporting and death
     def report_mask(self, frame_count: int) -> np.ndarray:
-        """Tracks to report: active, and confirmed (``n_init`` hits or a score >= ``confirm_score``) unless the
+        """Tracks to report: active (not lost), and confirmed (``n_init`` hits or a score >= ``confirm_score``) unless the
         tracker is in its first ``n_init`` steps (AB3DMOT's rule)."""
         p = self.p
-        ok = self.meta[:, self.TSU] < p.n_term
+        ok = ~self.lost_mask()
         if frame_count > p.n_init:
             ok &= (self.meta[:, self.HITS] >= p.n_init) | (self.meta[:, self.CONF] > 0)
         return ok
