@@ -107,11 +107,15 @@ class Frame:
     @classmethod
     def from_sample(cls, sample: Any) -> "Frame":
         """From a ``datasets.sample.Sample`` (duck-typed: ``timestamp``, ``points``, ``cameras[i].image`` /
-        ``.depth_mm``, ``T_world_from_lidar``); a sample without camera frames gives ``images = depths = None``."""
+        ``.depth_mm``, ``T_world_from_lidar``); a sample without camera frames (no camera, or none with an image
+        or a depth image this sweep) gives ``images = depths = None``."""
         cams = list(getattr(sample, "cameras", []) or [])
-        return cls(timestamp=float(sample.timestamp), points=sample.points,
-                   images=[c.image for c in cams] if cams else None,
-                   depths=[c.depth_mm for c in cams] if cams else None, pose=sample.T_world_from_lidar)
+        images = [c.image for c in cams]
+        depths = [c.depth_mm for c in cams]
+        if all(i is None for i in images) and all(d is None for d in depths):  # a sweep without camera frames
+            images = depths = None
+        return cls(timestamp=float(sample.timestamp), points=sample.points, images=images or None,
+                   depths=depths or None, pose=sample.T_world_from_lidar)
 
 
 @dataclass(frozen=True)
