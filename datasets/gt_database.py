@@ -27,7 +27,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from datasets.augment import AugmentConfig
+from datasets.augment_config import AugmentConfig
 from datasets.sample import POSITIVE_CLASS, Sample
 from runtime.boxes import as_boxes, points_in_boxes
 

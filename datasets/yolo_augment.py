@@ -6,7 +6,8 @@ geometric step maps the positives and the ignore regions with the same transform
 sitting person, a person too small to label) stays where its pixels are. No function mutates its inputs; every
 random one takes an explicit :class:`numpy.random.Generator`.
 
-Steps (:class:`YoloAugmenter` chains them; the parameters are :class:`configs.schema.YoloAugmentConfig`'s):
+Steps (:class:`YoloAugmenter` chains them; the parameters are :class:`YoloAugmentParams`, which
+``configs.schema.YoloAugmentConfig`` (the values' one home) satisfies):
 
 * :func:`letterbox_sample`: :func:`runtime.yolo_post.letterbox` (the deployment preprocessing) with the boxes
   mapped by :func:`runtime.yolo_post.letterbox_boxes`;
@@ -21,12 +22,11 @@ Steps (:class:`YoloAugmenter` chains them; the parameters are :class:`configs.sc
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Protocol, Sequence, Tuple
 
 import cv2
 import numpy as np
 
-from configs.schema import YoloAugmentConfig
 from runtime.yolo_post import letterbox, letterbox_boxes
 
 __all__ = [
@@ -208,6 +208,19 @@ def hsv_jitter(image: np.ndarray, rng: np.random.Generator, *, h_gain: float, s_
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
 
+class YoloAugmentParams(Protocol):
+    """What :class:`YoloAugmenter` reads (``detector.augment`` of the YOLO config; pixels are network-input px)."""
+
+    mosaic_prob: float
+    mosaic_scale: Sequence[float]
+    flip_prob: float
+    hsv_h: float
+    hsv_s: float
+    hsv_v: float
+    min_box_px: float
+    min_visible_frac: float
+
+
 class YoloAugmenter:
     """The training pipeline: mosaic (probability ``mosaic_prob``) or letterbox, then flip, HSV jitter, filter.
 
@@ -217,7 +230,7 @@ class YoloAugmenter:
         pad_value: letterbox / mosaic gray level (the deployment's :attr:`runtime.yolo_post.YoloParams.pad_value`).
     """
 
-    def __init__(self, cfg: YoloAugmentConfig, size: int, pad_value: int = 114) -> None:
+    def __init__(self, cfg: YoloAugmentParams, size: int, pad_value: int = 114) -> None:
         self.cfg, self.size, self.pad_value = cfg, int(size), int(pad_value)
 
     def __call__(self, index: int, load: Callable[[int], Dict[str, Any]], n: int,
