@@ -1,22 +1,28 @@
-"""Pairwise rotated-box overlaps, vectorised over all ``N x M`` pairs (numpy only).
+"""Rotated-box overlaps (IoU, GIoU; bird's-eye view and 3D), numpy only: the one implementation the metrics,
+NMS, augmentation, fusion and the tracker use.
 
-Boxes follow the project convention (see :mod:`runtime.boxes`). The BEV intersection of two rotated
-rectangles is computed by Sutherland-Hodgman clipping of one rectangle by the four half-planes of the other,
-for all pairs not proven disjoint by a separating-axis test, at once (in chunks to bound memory), followed by
-the shoelace area. The clipping uses
-exact sign tests (no tolerances), so near-degenerate pairs (identical boxes, shared edges, tiny rotations) are
-accurate to rounding error. The GIoU enclosing area is the convex hull of both boxes' BEV corners, computed
-with a vectorised monotone-chain scan.
+Boxes follow the project convention (see :mod:`runtime.boxes`): ``(x, y, z, l, w, h, yaw)``, metres and radians.
+The core works on **pairs** (:func:`pair_overlap`): each rectangle's four edges are clipped to the other's two
+slabs (in coordinates relative to the first box's centre), whose surviving pieces are the intersection polygon's
+vertices, and the convex polygon's area follows from sorting them by angle; the GIoU's enclosing area is the
+convex hull of both rectangles' eight corners (for few pairs the corners with an angular gap wider than pi, for
+many Andrew's monotone chain). All of it is array code over the pairs. The matrix functions (:func:`iou_bev`, :func:`iou_3d`, :func:`giou_3d`,
+...) first discard the pairs that cannot overlap (bounding circles, then the exact separating-axis test) and run
+the core on the rest in chunks. Slabs are grown by ``1e-13`` m so that no vertex is lost to rounding (identical
+boxes, shared edges, quarter-turned boxes with l and w swapped); areas are exact to ~1e-13 relative.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .boxes import as_boxes, bev_corners
+from .boxes import as_boxes
 
 __all__ = [
+    "KINDS",
+    "pair_overlap",
     "bev_intersection_area",
     "iou_bev",
+    "giou_bev",
     "pair_iou_bev",
     "intersection_volume",
     "iou_3d",
@@ -25,6 +31,106 @@ __all__ = [
 ]
 
 _EPS = 1e-9
+_CHUNK = 8192  # pairs per core call (bounds the (pairs, 8, 8) hull arrays)
+#: ``pair_overlap`` kinds.
+KINDS = ("iou_bev", "iou_3d", "giou_bev", "giou_3d")
+
+# m: points this close to a boundary count as on it, so no vertex is lost to rounding (pair-local coordinates round
+# at ~1e-15 m); accepting them moves areas by ~1e-13 relative.
+_TOL = 1e-13
+_LOWER = np.tri(8, 8, -1, dtype=bool)
+# Corner k of a rectangle is centre + sx[k] * (l/2) u + sy[k] * (w/2) n (u: heading, n: its left normal); the
+# order is counter-clockwise and edge k (corner k -> k + 1) is ex[k] * l u + ey[k] * w n.
+_SX = np.array([1.0, -1.0, -1.0, 1.0])
+_SY = np.array([1.0, 1.0, -1.0, -1.0])
+_EX = np.array([-1.0, 0.0, 1.0, 0.0])
+_EY = np.array([0.0, -1.0, 0.0, 1.0])
+# Projection on a rectangle's axes (u, n) = (cos, sin), (-sin, cos): [x, y] -> [x c + y s, y c - x s].
+_AXIS_SIGN = np.array([1.0, -1.0])[None, :, None]
+
+
+def _cross(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
+    return ax * by - ay * bx
+
+
+def _polygon_area(px: np.ndarray, py: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Area ``(P,)`` of the convex polygons whose vertices (any order, duplicates allowed) are the valid points of
+    ``px, py (P, K)``: sorted by angle about their mean (an interior point), then the shoelace formula."""
+    P, K = px.shape
+    n = valid.sum(axis=1)
+    cnt = np.maximum(n, 1)
+    dx = px - ((px * valid).sum(axis=1) / cnt)[:, None]
+    dy = py - ((py * valid).sum(axis=1) / cnt)[:, None]
+    base = np.arange(0, P * K, K)
+    flat = (np.argsort(np.where(valid, np.arctan2(dy, dx), np.inf), axis=1) + base[:, None]).ravel()
+    sx, sy = dx.ravel()[flat].reshape(P, K), dy.ravel()[flat].reshape(P, K)
+    last = np.maximum(n - 1, 0)
+    inner = np.where(np.arange(K - 1)[None, :] < last[:, None], _cross(sx[:, :-1], sy[:, :-1], sx[:, 1:], sy[:, 1:]),
+                     0.0).sum(axis=1)
+    lx, ly = sx.ravel()[base + last], sy.ravel()[base + last]
+    closing = _cross(lx, ly, sx[:, 0], sy[:, 0])
+    return np.where(n >= 3, 0.5 * np.abs(inner + closing), 0.0)
+
+
+def _rect_params(boxes: np.ndarray) -> np.ndarray:
+    """``(N, 6)`` rectangle parameters ``[cx, cy, cos(yaw), sin(yaw), l / 2, w / 2]`` of boxes ``(N, 7)``."""
+    out = np.empty((len(boxes), 6))
+    out[:, 0:2] = boxes[:, 0:2]
+    np.cos(boxes[:, 6], out=out[:, 2])
+    np.sin(boxes[:, 6], out=out[:, 3])
+    np.multiply(boxes[:, 3:5], 0.5, out=out[:, 4:6])
+    return out
+
+
+def _corners(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Counter-clockwise corners ``(x, y)``, each ``(P, 4)``, of rectangles ``r (P, 6)``."""
+    ax, ay = r[:, 4:5] * _SX, r[:, 5:6] * _SY
+    c, s = r[:, 2:3], r[:, 3:4]
+    return r[:, 0:1] + ax * c - ay * s, r[:, 1:2] + ax * s + ay * c
+
+
+def _clipped_edges(sub: np.ndarray, clip: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each edge of rectangle ``sub[p]`` clipped to rectangle ``clip[p]`` (its two slabs, grown by ``_TOL``);
+    rectangles as ``(P, 6)`` parameters (see :func:`_rect_params`).
+
+    Returns the clipped pieces' end points ``(x, y, valid)``, each ``(P, 8)`` (edge k's entry and exit at columns k
+    and k + 4). Over both directions (a's edges in b and b's edges in a) these are exactly the vertices of the
+    intersection polygon: the corners of one rectangle inside the other and the crossings of their edges.
+    Growing the slabs by ``_TOL`` means no vertex is lost to rounding (identical boxes, shared edges, a box and
+    its copy turned by 90 deg with l and w swapped); the kept points are then pulled onto the true rectangle.
+
+    An edge parallel to a slab gets the parameter interval ``(-inf, inf)`` inside it and an empty one outside
+    from IEEE arithmetic (``x / 0 = +-inf``); ``fmin`` / ``fmax`` drop the NaN of ``0 * inf``, which only arises
+    for an edge exactly on the grown boundary (within ``_TOL`` of the rectangle: either answer is right).
+    """
+    x0, y0 = _corners(sub)  # edge start points (P, 4)
+    el, ew = _EX * (2 * sub[:, 4:5]), _EY * (2 * sub[:, 5:6])  # edge k = el[k] u_sub + ew[k] n_sub
+    c, s = sub[:, 2:3], sub[:, 3:4]
+    ex, ey = el * c - ew * s, el * s + ew * c  # edge vectors (P, 4)
+    rx, ry = x0 - clip[:, 0:1], y0 - clip[:, 1:2]
+    cc, cs = clip[:, 2:3, None], clip[:, 3:4, None]  # (P, 1, 1)
+    # Start and direction along the clip rectangle's two axes: (P, 2 axes, 4 edges).
+    s0 = np.stack([rx, ry], axis=1)
+    ds = np.stack([ex, ey], axis=1)
+    s0, ds = s0 * cc + s0[:, ::-1] * cs * _AXIS_SIGN, ds * cc + ds[:, ::-1] * cs * _AXIS_SIGN
+    half = clip[:, 4:6, None] + _TOL  # (P, 2, 1)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = 1.0 / ds
+        ta, tb = (-half - s0) * inv, (half - s0) * inv
+    lo = np.fmax(np.fmin(ta, tb).max(axis=1), 0.0)
+    hi = np.fmin(np.fmax(ta, tb).min(axis=1), 1.0)
+    ok = lo <= hi
+    lo, hi = np.where(ok, lo, 0.0), np.where(ok, hi, 0.0)  # keep the unused points finite
+    px = np.concatenate([x0 + lo * ex, x0 + hi * ex], axis=1)
+    py = np.concatenate([y0 + lo * ey, y0 + hi * ey], axis=1)
+    # Pull the points kept by the grown slabs (at most _TOL outside) onto the true rectangle, so the areas are not
+    # inflated by the tolerance: a face shared exactly gives exactly its area.
+    c, s = clip[:, 2:3], clip[:, 3:4]
+    dx, dy = px - clip[:, 0:1], py - clip[:, 1:2]
+    u = np.clip(dx * c + dy * s, -clip[:, 4:5], clip[:, 4:5])
+    v = np.clip(dy * c - dx * s, -clip[:, 5:6], clip[:, 5:6])
+    px, py = clip[:, 0:1] + u * c - v * s, clip[:, 1:2] + u * s + v * c
+    return px, py, np.concatenate([ok, ok], axis=1)
 
 
 def _shoelace(x: np.ndarray, y: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -40,176 +146,9 @@ def _shoelace(x: np.ndarray, y: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.where(n >= 3, 0.5 * np.abs(cross.sum(axis=1)), 0.0)
 
 
-def _clip_area(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
-    """Intersection area of convex quadrilaterals ``subject`` and counter-clockwise ``clip``, both (P, 4, 2).
-
-    Sutherland-Hodgman: the subject polygon (valid vertices packed at the front, ``n`` per pair) is clipped by
-    each clip edge's left half-plane; a vertex is kept when its signed distance is >= 0 and an edge whose ends
-    lie strictly on opposite sides contributes its crossing point. No tolerances are involved.
-    """
-    P = subject.shape[0]
-    if P == 0:
-        return np.zeros(0)
-    # Work relative to the clip polygon's first corner to keep the products small.
-    ox, oy = clip[:, 0, 0:1], clip[:, 0, 1:2]
-    x, y = subject[..., 0] - ox, subject[..., 1] - oy
-    cx, cy = clip[..., 0] - ox, clip[..., 1] - oy
-    ex_all, ey_all = np.roll(cx, -1, axis=1) - cx, np.roll(cy, -1, axis=1) - cy
-    rows = np.arange(P)[:, None]
-    n = np.full(P, 4, dtype=np.int64)
-    for j in range(4):
-        K = x.shape[1]
-        d = ex_all[:, j : j + 1] * (y - cy[:, j : j + 1]) - ey_all[:, j : j + 1] * (x - cx[:, j : j + 1])
-        if j == 0:  # every subject still has its 4 corners
-            nxt_x, nxt_y, dn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1), np.roll(d, -1, axis=1)
-            keep = d >= 0
-            crossing = ((d > 0) & (dn < 0)) | ((d < 0) & (dn > 0))
-        else:
-            idx = np.arange(K)[None, :]
-            valid = idx < n[:, None]
-            flat = rows * K + np.where(idx + 1 < n[:, None], idx + 1, 0)  # next vertex, cyclic over n
-            nxt_x, nxt_y, dn = x.ravel()[flat], y.ravel()[flat], d.ravel()[flat]
-            keep = valid & (d >= 0)
-            crossing = valid & (((d > 0) & (dn < 0)) | ((d < 0) & (dn > 0)))
-        t = d / np.where(crossing, d - dn, 1.0)
-        # Candidates interleaved per edge: (vertex, crossing); emitted ones are packed to the front in order.
-        mask = np.empty((P, 2 * K), dtype=bool)
-        mask[:, 0::2], mask[:, 1::2] = keep, crossing
-        cnt = np.cumsum(mask, axis=1)
-        n = cnt[:, -1]
-        K_new = int(n.max())
-        if K_new == 0:
-            return np.zeros(P)
-        cand_x, cand_y = np.empty((P, 2 * K)), np.empty((P, 2 * K))
-        cand_x[:, 0::2], cand_x[:, 1::2] = x, x + t * (nxt_x - x)
-        cand_y[:, 0::2], cand_y[:, 1::2] = y, y + t * (nxt_y - y)
-        # Scatter into (P, K_new + 1); candidates not emitted all land in the spare last column.
-        width = K_new + 1
-        dest = (rows * width + np.where(mask, cnt - 1, K_new)).ravel()
-        px, py = np.zeros(P * width), np.zeros(P * width)  # unused slots stay finite
-        px[dest], py[dest] = cand_x.ravel(), cand_y.ravel()
-        x, y = px.reshape(P, width)[:, :K_new], py.reshape(P, width)[:, :K_new]
-    return _shoelace(x, y, n)
-
-
-def _pairwise_bev_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """BEV intersection areas for aligned pairs ``a[i]``, ``b[i]`` (P, 7) -> (P,)."""
-    return _clip_area(bev_corners(a), bev_corners(b))
-
-
-def _bev_separated_pairs(a: np.ndarray, b: np.ndarray, tol: float = 1e-6) -> np.ndarray:
-    """``(P,)`` for aligned pairs ``a[k]``, ``b[k]``: True where the BEV rectangles are disjoint with a gap > ``tol`` (separating-axis test).
-
-    For two rectangles the four edge normals are the only candidate separating axes, so this is exact; pairs it
-    rejects have intersection area exactly 0 (those within ``tol`` of touching still go through the clipping).
-    """
-    dx = b[:, 0] - a[:, 0]
-    dy = b[:, 1] - a[:, 1]
-    ca, sa = np.cos(a[:, 6]), np.sin(a[:, 6])
-    cb, sb = np.cos(b[:, 6]), np.sin(b[:, 6])
-    cos_d = np.abs(ca * cb + sa * sb)  # |cos(yaw_b - yaw_a)|
-    sin_d = np.abs(ca * sb - sa * cb)
-    la, wa = a[:, 3] / 2, a[:, 4] / 2
-    lb, wb = b[:, 3] / 2, b[:, 4] / 2
-    return (
-        (np.abs(dx * ca + dy * sa) > la + lb * cos_d + wb * sin_d + tol)
-        | (np.abs(dy * ca - dx * sa) > wa + lb * sin_d + wb * cos_d + tol)
-        | (np.abs(dx * cb + dy * sb) > lb + la * cos_d + wa * sin_d + tol)
-        | (np.abs(dy * cb - dx * sb) > wb + la * sin_d + wa * cos_d + tol)
-    )
-
-
-def bev_intersection_area(boxes_a: np.ndarray, boxes_b: np.ndarray, chunk: int = 20_000) -> np.ndarray:
-    """Rotated BEV intersection area (m^2) of every pair, ``(N, M)``.
-
-    Pairs that a separating-axis test proves disjoint are skipped (area 0) before the polygon work.
-    """
-    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    out = np.zeros((len(a), len(b)))
-    if len(a) == 0 or len(b) == 0:
-        return out
-    # Cheap bounding-circle test first, then the exact separating-axis test on the pairs that survive it.
-    ra = 0.5 * np.hypot(a[:, 3], a[:, 4])
-    rb = 0.5 * np.hypot(b[:, 3], b[:, 4])
-    dist2 = (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
-    ci, cj = np.nonzero(dist2 <= (ra[:, None] + rb[None, :] + 1e-6) ** 2)
-    touching = ~_bev_separated_pairs(a[ci], b[cj])
-    ii, jj = ci[touching], cj[touching]
-    for k in range(0, len(ii), chunk):
-        i, j = ii[k : k + chunk], jj[k : k + chunk]
-        out[i, j] = _pairwise_bev_area(a[i], b[j])
-    return out
-
-
-def pair_iou_bev(a: np.ndarray, b: np.ndarray, chunk: int = 20_000) -> np.ndarray:
-    """Rotated BEV IoU of aligned pairs ``a[k]``, ``b[k]`` ``(P, 7)`` -> ``(P,)``: element ``k`` is
-    ``iou_bev(a, b)[k, k]`` (the same tests and arithmetic, pair by pair; equal to the last bit or so, since the
-    clipped polygons' padding, and with it the shoelace sum's order, depends on the batch)."""
-    inter = np.zeros(len(a))
-    if len(a):
-        touching = np.flatnonzero(~_bev_separated_pairs(a, b))
-        for k in range(0, len(touching), chunk):
-            t = touching[k:k + chunk]
-            inter[t] = _pairwise_bev_area(a[t], b[t])
-    union = a[:, 3] * a[:, 4] + b[:, 3] * b[:, 4] - inter
-    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
-
-
-def iou_bev(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """Rotated BEV IoU of every pair, ``(N, M)`` in [0, 1]."""
-    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    inter = bev_intersection_area(a, b)
-    union = (a[:, 3] * a[:, 4])[:, None] + (b[:, 3] * b[:, 4])[None, :] - inter
-    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
-
-
-def _z_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Vertical overlap (m) of every pair, ``(N, M)``, 0 when disjoint."""
-    top = np.minimum((a[:, 2] + a[:, 5] / 2)[:, None], (b[:, 2] + b[:, 5] / 2)[None, :])
-    bot = np.maximum((a[:, 2] - a[:, 5] / 2)[:, None], (b[:, 2] - b[:, 5] / 2)[None, :])
-    return np.maximum(top - bot, 0.0)
-
-
-def intersection_volume(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """Intersection volume (m^3) of every pair of yaw-only 3D boxes, ``(N, M)``."""
-    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    return bev_intersection_area(a, b) * _z_overlap(a, b)
-
-
-def overlaps_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Intersection volume ``(N, M)`` and each side's volume ``(N,)``, ``(M,)`` in one pass."""
-    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    return intersection_volume(a, b), np.prod(a[:, 3:6], axis=1), np.prod(b[:, 3:6], axis=1)
-
-
-def iou_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """3D IoU of every pair, ``(N, M)`` in [0, 1]."""
-    inter, va, vb = overlaps_3d(boxes_a, boxes_b)
-    union = va[:, None] + vb[None, :] - inter
-    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
-
-
-def giou_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """3D generalised IoU of every pair, ``(N, M)`` in [-1, 1] (AB3DMOT's association metric).
-
-    The enclosing volume is the BEV convex hull of both boxes' corners times the joint z extent.
-    """
-    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((len(a), len(b)))
-    inter, va, vb = overlaps_3d(a, b)
-    union = va[:, None] + vb[None, :] - inter
-    hull = _pairwise_hull_area(a, b)
-    top = np.maximum((a[:, 2] + a[:, 5] / 2)[:, None], (b[:, 2] + b[:, 5] / 2)[None, :])
-    bot = np.minimum((a[:, 2] - a[:, 5] / 2)[:, None], (b[:, 2] - b[:, 5] / 2)[None, :])
-    enclose = hull * (top - bot)
-    iou = inter / np.maximum(union, _EPS)
-    # Clip: rounding can put identical boxes a few ulps above 1.
-    return np.clip(iou - (enclose - union) / np.maximum(enclose, _EPS), -1.0, 1.0)
-
-
-def _hull_area(pts: np.ndarray) -> np.ndarray:
-    """Convex-hull area of each point set ``pts`` (P, K, 2): Andrew's monotone chain, vectorised over P."""
+def _hull_area_chain(pts: np.ndarray) -> np.ndarray:
+    """Convex-hull area of each point set ``pts`` (P, K, 2): Andrew's monotone chain, vectorised over P (a fixed
+    number of numpy calls per point: the fast way for many pairs)."""
     P, K = pts.shape[:2]
     if P == 0:
         return np.zeros(0)
@@ -246,13 +185,225 @@ def _hull_area(pts: np.ndarray) -> np.ndarray:
     return _shoelace(hx.reshape(P, S), hy.reshape(P, S), k - 1)
 
 
-def _pairwise_hull_area(a: np.ndarray, b: np.ndarray, chunk: int = 50_000) -> np.ndarray:
-    """Area of the convex hull of the 8 BEV corners of each pair, ``(N, M)``."""
-    ca, cb = bev_corners(a), bev_corners(b)
-    N, M = len(a), len(b)
-    ii, jj = np.divmod(np.arange(N * M), M)
-    out = np.empty(N * M)
-    for s in range(0, N * M, chunk):
-        i, j = ii[s : s + chunk], jj[s : s + chunk]
-        out[s : s + chunk] = _hull_area(np.concatenate([ca[i], cb[j]], axis=1))
-    return out.reshape(N, M)
+def _hull_points(ra: np.ndarray, rb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 8 corners ``(x, y, extreme)``, each ``(P, 8)``, of aligned rectangle pairs ``ra``, ``rb`` (P, 6),
+    ``extreme`` marking the vertices of their convex hull.
+
+    A point is a hull vertex when the directions to all other points leave an angular gap wider than pi. Points
+    within ``_TOL`` of an earlier point count as that point (near-duplicates from rounding would otherwise
+    scatter each other's directions); any other misclassification concerns points within rounding distance of
+    the hull boundary, which moves the hull area by rounding-sized amounts.
+    """
+    x, y = _corners(np.concatenate([ra, rb]))
+    P = len(ra)
+    x, y = np.concatenate([x[:P], x[P:]], axis=1), np.concatenate([y[:P], y[P:]], axis=1)
+    vx, vy = x[:, None, :] - x[:, :, None], y[:, None, :] - y[:, :, None]  # (P, i, j): from point i to point j
+    same = (np.abs(vx) <= _TOL) & (np.abs(vy) <= _TOL)
+    dup = (same & _LOWER[None]).any(axis=2)  # an earlier point is (nearly) identical
+    valid = ~same & ~dup[:, None, :]
+    ang = np.arctan2(vy, vx)
+    fill = np.where(valid, ang, -np.inf).max(axis=2, keepdims=True)
+    ang = np.sort(np.where(valid, ang, fill), axis=2)
+    gap = np.maximum(np.diff(ang, axis=2).max(axis=2), ang[..., 0] + 2 * np.pi - ang[..., -1])
+    return x, y, (gap > np.pi) & ~dup
+
+
+#: Pairs above which the monotone chain beats the angular-gap test (a fixed cost per call against O(P K^2) work).
+_CHAIN_FROM = 256
+
+
+def _hull_areas(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """Convex-hull area ``(P,)`` of the eight corners of rectangle pairs ``ra``, ``rb`` (``(P, 6)`` parameters):
+    the angular-gap vertex test for few pairs (the tracker's case), the monotone chain for many (the metrics');
+    both are checked against shapely and against each other (tests/test_iou.py)."""
+    P = len(ra)
+    if P < _CHAIN_FROM:
+        hx, hy, hv = _hull_points(ra, rb)
+        return _polygon_area(hx, hy, hv)
+    x, y = _corners(np.concatenate([ra, rb]))
+    pts = np.stack([np.concatenate([x[:P], x[P:]], axis=1), np.concatenate([y[:P], y[P:]], axis=1)], axis=2)
+    return _hull_area_chain(pts)
+
+
+def _pair_areas(a: np.ndarray, b: np.ndarray, overlap: np.ndarray | None, hull: bool
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """BEV intersection areas ``(P,)`` of aligned box pairs ``a[k]``, ``b[k]`` ``(P, 7)`` and, with ``hull``, the
+    areas of their convex hulls; ``overlap (P,)`` marks the pairs that may intersect (None: all may)."""
+    P = len(a)
+    r = _rect_params(np.concatenate([a, b]))
+    r[P:, :2] -= r[:P, :2]  # coordinates relative to a's centre keep the products small
+    r[:P, :2] = 0.0
+    ra, rb = r[:P], r[P:]
+    k = None if overlap is None or overlap.all() else np.flatnonzero(overlap)
+    nk = P if k is None else len(k)
+    xs, ys, vs = [], [], []
+    if nk:
+        if k is None:  # a's edges clipped to b (rows 0..P-1), b's edges clipped to a (rows P..2P-1)
+            sub, clip = r, np.concatenate([rb, ra])
+        else:
+            sub, clip = r[np.concatenate([k, k + P])], r[np.concatenate([k + P, k])]
+        px, py, pv = _clipped_edges(sub, clip)  # (2 nk, 8)
+        xs.append(np.concatenate([px[:nk], px[nk:]], axis=1))  # (nk, 16): a's pieces, then b's
+        ys.append(np.concatenate([py[:nk], py[nk:]], axis=1))
+        vs.append(np.concatenate([pv[:nk], pv[nk:]], axis=1))
+    areas = _polygon_area(xs[0], ys[0], vs[0]) if xs else np.zeros(0)
+    inter = areas if k is None else np.zeros(P)
+    if k is not None:
+        inter[k] = areas
+    return inter, (_hull_areas(ra, rb) if hull else None)
+
+
+def pair_overlap(kind: str, a: np.ndarray, b: np.ndarray, overlap: np.ndarray | None = None) -> np.ndarray:
+    """Overlap ``(P,)`` of aligned pairs ``a[k]``, ``b[k]`` (``(P, 7)`` each): ``kind`` one of :data:`KINDS`.
+
+    ``overlap (P,)`` may mark the pairs whose BEV rectangles can intersect (the others have none, which saves the
+    clipping); None: every pair is clipped. IoU in [0, 1], GIoU in [-1, 1].
+    """
+    if kind not in KINDS:
+        raise ValueError(f"pair_overlap: unknown kind {kind!r}, expected one of {list(KINDS)}")
+    a, b = np.asarray(a, np.float64).reshape(-1, 7), np.asarray(b, np.float64).reshape(-1, 7)
+    if len(a) != len(b):
+        raise ValueError(f"pair_overlap: {len(a)} and {len(b)} boxes: expected aligned pairs")
+    P = len(a)
+    giou, is_3d = kind.startswith("giou"), kind.endswith("_3d")
+    inter, hull = np.zeros(P), np.zeros(P) if giou else None
+    for s in range(0, P, _CHUNK):
+        sl = slice(s, s + _CHUNK)
+        i_, h_ = _pair_areas(a[sl], b[sl], None if overlap is None else overlap[sl], giou)
+        inter[sl] = i_
+        if giou:
+            hull[sl] = h_
+    area_a, area_b = a[:, 3] * a[:, 4], b[:, 3] * b[:, 4]
+    if is_3d:
+        ta, ba = a[:, 2] + a[:, 5] / 2, a[:, 2] - a[:, 5] / 2
+        tb, bb = b[:, 2] + b[:, 5] / 2, b[:, 2] - b[:, 5] / 2
+        inter = inter * np.maximum(np.minimum(ta, tb) - np.maximum(ba, bb), 0.0)
+        vol_a, vol_b = area_a * a[:, 5], area_b * b[:, 5]
+    else:
+        vol_a, vol_b = area_a, area_b
+    union = vol_a + vol_b - inter
+    iou = inter / np.maximum(union, _EPS)
+    if not giou:
+        return np.clip(iou, 0.0, 1.0)
+    enclose = hull * (np.maximum(ta, tb) - np.minimum(ba, bb)) if is_3d else hull
+    return np.clip(iou - (enclose - union) / np.maximum(enclose, _EPS), -1.0, 1.0)
+
+
+def _bev_separated_pairs(a: np.ndarray, b: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """``(P,)`` for aligned pairs ``a[k]``, ``b[k]``: True where the BEV rectangles are disjoint with a gap > ``tol`` (separating-axis test).
+
+    For two rectangles the four edge normals are the only candidate separating axes, so this is exact; pairs it
+    rejects have intersection area exactly 0 (those within ``tol`` of touching still go through the clipping).
+    """
+    dx = b[:, 0] - a[:, 0]
+    dy = b[:, 1] - a[:, 1]
+    ca, sa = np.cos(a[:, 6]), np.sin(a[:, 6])
+    cb, sb = np.cos(b[:, 6]), np.sin(b[:, 6])
+    cos_d = np.abs(ca * cb + sa * sb)  # |cos(yaw_b - yaw_a)|
+    sin_d = np.abs(ca * sb - sa * cb)
+    la, wa = a[:, 3] / 2, a[:, 4] / 2
+    lb, wb = b[:, 3] / 2, b[:, 4] / 2
+    return (
+        (np.abs(dx * ca + dy * sa) > la + lb * cos_d + wb * sin_d + tol)
+        | (np.abs(dy * ca - dx * sa) > wa + lb * sin_d + wb * cos_d + tol)
+        | (np.abs(dx * cb + dy * sb) > lb + la * cos_d + wa * sin_d + tol)
+        | (np.abs(dy * cb - dx * sb) > wb + la * sin_d + wa * cos_d + tol)
+    )
+
+
+def _candidates(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` whose BEV rectangles may intersect: bounding circles meet, and no separating axis."""
+    ra = 0.5 * np.hypot(a[:, 3], a[:, 4])
+    rb = 0.5 * np.hypot(b[:, 3], b[:, 4])
+    dist2 = (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
+    ci, cj = np.nonzero(dist2 <= (ra[:, None] + rb[None, :] + 1e-6) ** 2)
+    touching = ~_bev_separated_pairs(a[ci], b[cj])
+    return ci[touching], cj[touching]
+
+
+def bev_intersection_area(boxes_a: np.ndarray, boxes_b: np.ndarray, chunk: int = _CHUNK) -> np.ndarray:
+    """Rotated BEV intersection area (m^2) of every pair, ``(N, M)`` (disjoint pairs skipped, area 0); ``chunk``
+    pairs per core call."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    out = np.zeros((len(a), len(b)))
+    if len(a) and len(b):
+        i, j = _candidates(a, b)
+        for s in range(0, len(i), chunk):
+            ii, jj = i[s:s + chunk], j[s:s + chunk]
+            out[ii, jj] = _pair_areas(a[ii], b[jj], None, False)[0]
+    return out
+
+
+def _pairwise_hull_area(a: np.ndarray, b: np.ndarray, chunk: int = _CHUNK) -> np.ndarray:
+    """Convex-hull area (m^2) of both BEV rectangles, every pair ``(N, M)``."""
+    i, j = np.divmod(np.arange(len(a) * len(b)), len(b))
+    out = np.zeros(len(i))
+    for s in range(0, len(i), chunk):
+        ii, jj = i[s:s + chunk], j[s:s + chunk]
+        out[s:s + chunk] = _pair_areas(a[ii], b[jj], np.zeros(len(ii), bool), True)[1]
+    return out.reshape(len(a), len(b))
+
+
+def pair_iou_bev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotated BEV IoU of aligned pairs ``a[k]``, ``b[k]`` ``(P, 7)`` -> ``(P,)`` (element ``k`` of
+    ``iou_bev(a, b)[k, k]``, the same arithmetic)."""
+    a, b = np.asarray(a, np.float64).reshape(-1, 7), np.asarray(b, np.float64).reshape(-1, 7)
+    if len(a) == 0:
+        return np.zeros(0)
+    return pair_overlap("iou_bev", a, b, ~_bev_separated_pairs(a, b))
+
+
+def iou_bev(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Rotated BEV IoU of every pair, ``(N, M)`` in [0, 1]."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    inter = bev_intersection_area(a, b)
+    union = (a[:, 3] * a[:, 4])[:, None] + (b[:, 3] * b[:, 4])[None, :] - inter
+    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
+
+
+def _z_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Vertical overlap (m) of every pair, ``(N, M)``, 0 when disjoint."""
+    top = np.minimum((a[:, 2] + a[:, 5] / 2)[:, None], (b[:, 2] + b[:, 5] / 2)[None, :])
+    bot = np.maximum((a[:, 2] - a[:, 5] / 2)[:, None], (b[:, 2] - b[:, 5] / 2)[None, :])
+    return np.maximum(top - bot, 0.0)
+
+
+def intersection_volume(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Intersection volume (m^3) of every pair of yaw-only 3D boxes, ``(N, M)``."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    return bev_intersection_area(a, b) * _z_overlap(a, b)
+
+
+def overlaps_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intersection volume ``(N, M)`` and each side's volume ``(N,)``, ``(M,)`` in one pass."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    return intersection_volume(a, b), np.prod(a[:, 3:6], axis=1), np.prod(b[:, 3:6], axis=1)
+
+
+def iou_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """3D IoU of every pair, ``(N, M)`` in [0, 1]."""
+    inter, va, vb = overlaps_3d(boxes_a, boxes_b)
+    union = va[:, None] + vb[None, :] - inter
+    return np.clip(inter / np.maximum(union, _EPS), 0.0, 1.0)
+
+
+def _giou_matrix(kind: str, boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros((len(a), len(b)))
+    i, j = np.divmod(np.arange(len(a) * len(b)), len(b))
+    may = np.zeros((len(a), len(b)), bool)
+    ci, cj = _candidates(a, b)
+    may[ci, cj] = True
+    return pair_overlap(kind, a[i], b[j], may.ravel()).reshape(len(a), len(b))
+
+
+def giou_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """3D generalised IoU of every pair, ``(N, M)`` in [-1, 1] (AB3DMOT's association metric): the enclosing
+    volume is the BEV convex hull of both boxes' corners times the joint z extent."""
+    return _giou_matrix("giou_3d", boxes_a, boxes_b)
+
+
+def giou_bev(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """BEV generalised IoU of every pair, ``(N, M)`` in [-1, 1] (enclosing area: the convex hull)."""
+    return _giou_matrix("giou_bev", boxes_a, boxes_b)

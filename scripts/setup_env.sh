@@ -16,6 +16,9 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   fi
 fi
 
+# ROS 1 from Debian for the robot node's test against a real roscore (tests/test_ros1_node.py skips without it).
+bash scripts/setup_ros1.sh || echo "[setup] ROS 1 not installed: the roscore test in tests/test_ros1_node.py will skip"
+
 if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv"
   "$PY" -m venv .venv

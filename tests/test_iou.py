@@ -341,3 +341,21 @@ def test_rejects_wrong_shape() -> None:
         iou_3d(np.zeros((2, 6)), _box())
     with pytest.raises(ValueError, match=r"boxes_b"):
         iou_bev(_box(), np.zeros((2, 8)))
+
+
+def test_both_hull_strategies_agree() -> None:
+    """The angular-gap hull (few pairs) and the monotone chain (many) give the same areas."""
+    from runtime.iou import _corners, _hull_area_chain, _hull_points, _polygon_area, _rect_params
+
+    rng = np.random.default_rng(11)
+    a, b = _random_boxes(rng, 400, span=3.0), _random_boxes(rng, 400, span=3.0)
+    b[:50] = a[:50]  # identical pairs
+    b[50:100, 6] = a[50:100, 6] + np.pi / 2  # quarter-turned copies
+    b[50:100, 3:5] = a[50:100, 4:2:-1]
+    b[50:100, :2] = a[50:100, :2]
+    ra, rb = _rect_params(a), _rect_params(b)
+    hx, hy, hv = _hull_points(ra, rb)
+    x, y = _corners(np.concatenate([ra, rb]))
+    P = len(a)
+    pts = np.stack([np.concatenate([x[:P], x[P:]], axis=1), np.concatenate([y[:P], y[P:]], axis=1)], axis=2)
+    np.testing.assert_allclose(_polygon_area(hx, hy, hv), _hull_area_chain(pts), rtol=1e-12, atol=1e-12)

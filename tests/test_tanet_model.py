@@ -399,3 +399,14 @@ def test_forward_on_a_65k_point_sweep_default_widths(cfg: TANetPedConfig) -> Non
     assert all(torch.isfinite(v).all() for v in preds.values())
     dets = predict(preds, build_anchors(cfg), build_postprocess_params(cfg, **POST_KW))
     assert len(dets) == 1 and dets[0][0].shape[1] == 7
+
+
+def test_forced_anchors_do_not_depend_on_rounding() -> None:
+    """Two anchors placed symmetrically about a box tie for its best anchor: both are forced positives, and a
+    1e-12 m shift of the box (a rounding-sized change of the IoUs) changes nothing (issue 19)."""
+    anchors = np.array([[-0.2, 0.0, 0.0, 0.8, 0.6, 1.7, 0.0], [0.2, 0.0, 0.0, 0.8, 0.6, 1.7, 0.0],
+                        [3.0, 0.0, 0.0, 0.8, 0.6, 1.7, 0.0]])
+    gt = np.array([[0.0, 0.0, 0.0, 0.6, 0.6, 1.7, 0.0]])
+    for dx in (0.0, 1e-12, -1e-12):
+        t = assign_targets(anchors, gt + [dx, 0, 0, 0, 0, 0, 0], None, 0.9, 0.2, 0.0, 2)
+        assert t.labels.tolist() == [1, 1, 0], dx

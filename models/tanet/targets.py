@@ -78,6 +78,10 @@ class TargetAssigner:
                               self.dir_offset, self.num_dir_bins)
 
 
+#: IoU difference within which anchors tie for the best anchor of a box (all of them become positives).
+FORCE_TIE_EPS = 1e-9
+
+
 def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optional[np.ndarray],
                    matched_threshold: float, unmatched_threshold: float, dir_offset: float,
                    num_dir_bins: int) -> AssignedTargets:
@@ -109,9 +113,11 @@ def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optiona
         labels[:] = -1
         labels[best_iou < unmatched_threshold] = 0
         pos = best_iou >= matched_threshold
-        # The best anchor(s) of every box, ties included (SECOND's rule), if they overlap it at all.
+        # The best anchor(s) of every box, ties included (SECOND's rule), if they overlap it at all. A tie is
+        # within FORCE_TIE_EPS: anchors equally placed around a box differ in IoU only by rounding (~1e-13), and
+        # which of them are positives must not depend on it.
         col_max = iou.max(axis=0)
-        forced = np.flatnonzero(((iou == col_max[None, :]) & (col_max[None, :] > 0)).any(axis=1))
+        forced = np.flatnonzero(((iou >= col_max[None, :] - FORCE_TIE_EPS) & (col_max[None, :] > 0)).any(axis=1))
         pos[forced] = True
         labels[pos] = 1
         matched[pos] = care_idx[best_gt[pos]]

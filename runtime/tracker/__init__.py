@@ -23,8 +23,8 @@ association (``metric: mahalanobis_3d``), two-stage association of high- and low
 with recovery (``lost_max_age_s``), and Kalman noise from config (``noise_p0 / noise_q / noise_r``, e.g. fitted by
 ``python -m evaluation.fit_tracker_noise``).
 
-Modules: :mod:`.params` (parameters and presets), :mod:`.association` (similarities, matchers), :mod:`.overlap`
-(the rotated-box overlap kernel), :mod:`.tracks` (one class's tracks and their life cycle), this one (the
+Modules: :mod:`.params` (parameters and presets), :mod:`.association` (similarities, matchers; the overlaps are
+:func:`runtime.iou.pair_overlap`'s, the project's one rotated-overlap implementation), :mod:`.tracks` (one class's tracks and their life cycle), this one (the
 multi-class :class:`Tracker`).
 
 Per-class tracking: ``Tracker`` takes one :class:`TrackerParams` for every class or a mapping

@@ -9,8 +9,11 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..kalman import wrap_angle
-from .overlap import pair_values
+from ..iou import pair_overlap
 from .params import METRICS
+
+#: tracker metric -> :func:`runtime.iou.pair_overlap` kind (the one rotated-overlap implementation).
+_KIND = {"iou_2d": "iou_bev", "iou_3d": "iou_3d", "giou_2d": "giou_bev", "giou_3d": "giou_3d"}
 
 __all__ = ["similarity", "mahalanobis", "match", "match_two_stage", "match_within_gates"]
 
@@ -51,7 +54,7 @@ def similarity(metric: str, dets: np.ndarray, trks: np.ndarray, gate: float | No
             overlap &= top > bot
         i, j = np.nonzero(overlap)
         if len(i):
-            out[i, j] = pair_values(metric, dets, trks, i, j, np.ones(len(i), bool))
+            out[i, j] = pair_overlap(_KIND[metric], dets[i], trks[j])
         return out
     compute = np.ones((N, T), bool)
     if gate is not None:
@@ -74,7 +77,7 @@ def similarity(metric: str, dets: np.ndarray, trks: np.ndarray, gate: float | No
     out = np.full((N, T), -np.inf)
     i, j = np.nonzero(compute)
     if len(i):
-        out[i, j] = pair_values(metric, dets, trks, i, j, overlap[i, j])
+        out[i, j] = pair_overlap(_KIND[metric], dets[i], trks[j], overlap[i, j])
     return out
 
 
