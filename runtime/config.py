@@ -7,6 +7,7 @@ as ``runtime.json``; :func:`load_runtime_config` reads one back through the same
 
 import dataclasses
 import json
+import logging
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -368,6 +369,9 @@ class RuntimeConfig:
 
 
 # ------------------------------------------------------------------------------------------------ loading
+_log = logging.getLogger(__name__)
+
+
 class RuntimeConfigError(ValueError):
     """A ``runtime`` config (``runtime.json``) that does not fit the schema; the message names the file and the
     dotted key."""
@@ -412,7 +416,7 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
     return value
 
 
-def _from_dict(cls: Any, data: Any, key: str) -> Any:
+def _from_dict(cls: Any, data: Any, key: str, missing: list[str] | None = None) -> Any:
     if not isinstance(data, Mapping):
         fail(key, data, f"expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
@@ -420,7 +424,16 @@ def _from_dict(cls: Any, data: Any, key: str) -> Any:
     unknown = sorted(set(data) - set(names))
     if unknown:
         fail(f"{key}.{unknown[0]}", data[unknown[0]], f"unknown key (known: {names})")
-    return cls(**{n: _convert(hints[n], data[n], f"{key}.{n}") for n in names if n in data})
+    if missing is not None:
+        missing.extend(f"{key}.{n}" for n in names if n not in data)
+    values = {}
+    for n in names:
+        if n not in data:
+            continue
+        tp = hints[n]
+        values[n] = (_from_dict(tp, data[n], f"{key}.{n}", missing) if dataclasses.is_dataclass(tp)
+                     else _convert(tp, data[n], f"{key}.{n}"))
+    return cls(**values)
 
 
 def runtime_config_from_dict(data: Mapping[str, Any], source: str = "runtime config") -> RuntimeConfig:
@@ -430,10 +443,15 @@ def runtime_config_from_dict(data: Mapping[str, Any], source: str = "runtime con
     the schema defaults (a ``runtime.json`` of an older version loads with the options added since then off),
     an unknown key is an error. Raises :class:`RuntimeConfigError` naming ``source`` and the dotted key.
     """
+    missing: list[str] = []
     try:
-        return _from_dict(RuntimeConfig, data, RuntimeConfig.KEY)
+        cfg = _from_dict(RuntimeConfig, data, RuntimeConfig.KEY, missing)
     except ValueError as e:
         raise RuntimeConfigError(f"{source}: {e}") from None
+    if missing:
+        _log.info("%s: %d key(s) not given, schema defaults used (an older export?): %s", source, len(missing),
+                  ", ".join(missing[:12]) + (" ..." if len(missing) > 12 else ""))
+    return cfg
 
 
 def load_runtime_config(path: str | Path) -> RuntimeConfig:
