@@ -200,3 +200,20 @@ def test_per_frame_warnings_are_rate_limited(rig, caplog) -> None:
         for k in range(150):
             tracker.step(np.full((1, 7), np.nan), [0.5], 0.1 * k)
         assert sum("non-finite" in r.getMessage() for r in caplog.records) == 2
+
+
+def test_warm_up_is_in_time_too() -> None:
+    """AB3DMOT reports every track during its first n_init sweeps; in time that is the first (n_init - 1) x
+    dt_nominal seconds, so after dropped sweeps a fresh one-hit track is not reported as confirmed."""
+    p = TrackerParams.thesis()  # n_init 3
+    box = np.array([[2.0, 0.0, -0.6, 0.6, 0.6, 1.7, 0.0]])
+    regular = Tracker(p)
+    assert [len(regular.step(box + [0.1 * k, 0, 0, 0, 0, 0, 0], [0.9], 0.1 * k)) for k in range(3)] == [1, 1, 1]
+    dropped = Tracker(p)
+    assert len(dropped.step(box, [0.9], 0.0)) == 1
+    late = np.array([[8.0, 0.0, -0.6, 0.6, 0.6, 1.7, 0.0]])  # someone new, 0.5 s later (sweeps lost in between)
+    out = dropped.step(np.concatenate([box, late]), [0.9, 0.9], 0.5)
+    assert len(out) == 0  # past the warm-up in time: neither the 2-hit track nor the new one is confirmed yet
+    at_rate = Tracker(p)
+    at_rate.step(box, [0.9], 0.0)
+    assert len(at_rate.step(np.concatenate([box, late]), [0.9, 0.9], 0.1)) == 2  # second sweep: warm-up

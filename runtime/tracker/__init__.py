@@ -112,6 +112,7 @@ class Tracker:
         self._classes: dict[str, ClassTracks] = {}
         self._next_id = self.first_id
         self.frame_count = 0
+        self._t_start: float | None = None  # time of the first sweep since the start or the last gap reset
         self.last_timestamp: float | None = None
         self._last_output = np.zeros(0, TRACK_DTYPE)
         self._warned: set[str] = set()
@@ -162,8 +163,11 @@ class Tracker:
                            "every track", dt, gap)
             self._classes = {}
             self.frame_count = 0
+            self._t_start = None
         self.last_timestamp = t
         self.frame_count += 1
+        if self._t_start is None:
+            self._t_start = t
 
         finite = np.isfinite(b).all(axis=1) & np.isfinite(s)
         if not finite.all():
@@ -200,7 +204,7 @@ class Tracker:
             idx = groups.get(name, empty)
             cb, cs = (b, s) if idx is None else (b[idx], s[idx])
             self._next_id = ct.step(cb, cs, dt, t, self._next_id)
-            mask = ct.report_mask(self.frame_count)
+            mask = ct.report_mask(self.frame_count, t - self._t_start)
             if include_lost:
                 mask |= ct.lost_mask()
             if mask.any():

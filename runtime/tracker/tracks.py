@@ -177,12 +177,15 @@ class ClassTracks:
         return next_id + n_new
 
     # ------------------------------------------------------------------------------- reporting and death
-    def report_mask(self, frame_count: int) -> np.ndarray:
-        """Tracks to report: active (not lost), and confirmed (``n_init`` hits or a score >= ``confirm_score``) unless the
-        tracker is in its first ``n_init`` steps (AB3DMOT's rule)."""
+    def report_mask(self, frame_count: int, elapsed: float) -> np.ndarray:
+        """Tracks to report: active (not lost), and confirmed (``n_init`` hits or a score >= ``confirm_score``)
+        unless the tracker is in its warm-up: its first ``n_init`` sweeps (AB3DMOT's rule), in time the first
+        ``(n_init - 1) * dt_nominal`` seconds (``elapsed`` since the start or the last gap reset) -- the same
+        sweeps at the nominal rate, and no longer when sweeps are dropped."""
         p = self.p
         ok = ~self.lost_mask()
-        if frame_count > p.n_init:
+        warm = frame_count <= p.n_init and elapsed <= (p.n_init - 1) * p.dt_nominal + _TIME_TOL
+        if not warm:
             ok &= (self.meta[:, self.HITS] >= p.n_init) | (self.meta[:, self.CONF] > 0)
         return ok
 
