@@ -4,13 +4,10 @@ verdict).
 
     .venv/bin/python bench/probe_runtime.py --export-dir outputs/export
 """
-import json, time, shutil, tempfile, logging, io, dataclasses, numpy as np
 from pathlib import Path
 from runtime.pipeline import Pipeline, Frame
-from runtime.calib import default_jackal_rig
 from runtime.config import RuntimeConfigError
 buf = io.StringIO(); h = logging.StreamHandler(buf); logging.getLogger().addHandler(h); logging.getLogger().setLevel(logging.WARNING)
-import argparse, sys
 ap = argparse.ArgumentParser(description='Reliability probes of the robot runtime (issue 17): prints a Markdown table.')
 ap.add_argument('--export-dir', type=Path, default=Path('outputs/export'))
 EXP = ap.parse_args().export_dir
