@@ -4,7 +4,17 @@ verdict).
 
     .venv/bin/python bench/probe_runtime.py --export-dir outputs/export
 """
+import argparse
+import io
+import json
+import logging
+import shutil
+import tempfile
+import time
 from pathlib import Path
+
+import numpy as np
+
 from runtime.pipeline import Pipeline, Frame
 from runtime.config import RuntimeConfigError
 buf = io.StringIO(); h = logging.StreamHandler(buf); logging.getLogger().addHandler(h); logging.getLogger().setLevel(logging.WARNING)
