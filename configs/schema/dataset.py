@@ -3,13 +3,8 @@
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Dict, List, Mapping
 
-try:  # OmegaConf's marker for a mandatory value is the literal string "???"
-    from omegaconf import MISSING
-except ImportError:  # pragma: no cover - the dataclasses stay importable without omegaconf
-    MISSING: Any = "???"
-
+from .common import MISSING, DatasetKind
 from runtime.schema_checks import check_range, fail
-from .common import DatasetKind
 
 __all__ = ["KittiConfig", "DatasetConfig", "apply_overrides"]
 

@@ -4,13 +4,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Dict, List, Optional
 
-try:  # OmegaConf's marker for a mandatory value is the literal string "???"
-    from omegaconf import MISSING
-except ImportError:  # pragma: no cover - the dataclasses stay importable without omegaconf
-    MISSING: Any = "???"
-
+from .common import MISSING, YOLO_VARIANTS
 from runtime.schema_checks import check_choice, check_len, check_range, fail
-from .common import YOLO_VARIANTS
 
 __all__ = ["DetectorConfig", "AnchorConfig", "TANetArchConfig", "TANetLossConfig", "TANetAugmentConfig", "TANetPedConfig", "YoloAugmentConfig", "YoloLossConfig", "YoloPersonConfig", "ToyConfig"]
 

@@ -1,12 +1,8 @@
 """``eval``: evaluation of the exported pipeline (``eval.py``) and KITTI tracking mode.
 """
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, List
+from typing import ClassVar, List
 
-try:  # OmegaConf's marker for a mandatory value is the literal string "???"
-    from omegaconf import MISSING
-except ImportError:  # pragma: no cover - the dataclasses stay importable without omegaconf
-    MISSING: Any = "???"
 
 from runtime.schema_checks import check_choice, check_range
 from runtime.config import MODEL_VARIANTS

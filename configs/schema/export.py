@@ -1,12 +1,8 @@
 """``export``: ONNX export of both detectors and their reduced-precision variants.
 """
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, List
+from typing import ClassVar, List
 
-try:  # OmegaConf's marker for a mandatory value is the literal string "???"
-    from omegaconf import MISSING
-except ImportError:  # pragma: no cover - the dataclasses stay importable without omegaconf
-    MISSING: Any = "???"
 
 from runtime.schema_checks import check_choice, check_range, fail
 from runtime.config import MODEL_VARIANTS

@@ -4,13 +4,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-try:  # OmegaConf's marker for a mandatory value is the literal string "???"
-    from omegaconf import MISSING
-except ImportError:  # pragma: no cover - the dataclasses stay importable without omegaconf
-    MISSING: Any = "???"
-
+from .common import KITTI_LIDAR_HEIGHT, MISSING, DatasetKind, Split
 from runtime.schema_checks import fail
-from .common import KITTI_LIDAR_HEIGHT, DatasetKind, Split
 from .dataset import DatasetConfig
 from .detector import DetectorConfig, TANetPedConfig, YoloPersonConfig
 from .trainer import TrainerConfig
