@@ -17,7 +17,6 @@ Output in ``out_dir``:
 """
 from __future__ import annotations
 
-import colorsys
 import csv
 import json
 import logging
@@ -31,6 +30,7 @@ import numpy as np
 from .boxes import bev_corners
 from .fusion import SOURCE_LIDAR
 from .pipeline import Frame, Pipeline
+from .style import id_rgb
 from .transforms import apply_se3
 
 __all__ = ["CSV_COLUMNS", "BevRenderer", "TrackCsv", "id_colour", "replay"]
@@ -42,8 +42,8 @@ CSV_COLUMNS = ("frame", "frame_id", "timestamp", "id", "x", "y", "z", "l", "w", 
 
 
 def id_colour(track_id: int) -> tuple[int, int, int]:
-    """A distinct, stable BGR colour per id (golden-ratio hue steps)."""
-    r, g, b = colorsys.hsv_to_rgb((track_id * 0.618033988749895) % 1.0, 0.85, 1.0)
+    """A distinct, stable BGR colour per id (:func:`runtime.style.id_rgb`, 0-255)."""
+    r, g, b = id_rgb(track_id)
     return int(b * 255), int(g * 255), int(r * 255)
 
 

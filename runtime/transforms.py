@@ -5,6 +5,9 @@ Naming: ``T_a_from_b`` maps points expressed in frame ``b`` into frame ``a``
 """
 from __future__ import annotations
 
+import math
+from typing import Sequence
+
 import numpy as np
 
 __all__ = [
@@ -17,6 +20,8 @@ __all__ = [
     "yaw_from_se3",
     "quat_to_rot",
     "rot_to_quat",
+    "yaw_to_quat",
+    "quat_to_yaw",
     "pose_to_se3",
 ]
 
@@ -120,6 +125,17 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
     z = np.copysign(z, R[1, 0] - R[0, 1])
     q = np.array([x, y, z, w])
     return q / np.linalg.norm(q)
+
+
+def yaw_to_quat(yaw: float) -> tuple[float, float, float, float]:
+    """Rotation about +z by ``yaw`` rad -> unit quaternion ``(qx, qy, qz, qw)``."""
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+def quat_to_yaw(q: Sequence[float]) -> float:
+    """Quaternion ``(qx, qy, qz, qw)`` -> heading about +z (rad, in [-pi, pi])."""
+    x, y, z, w = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def pose_to_se3(position: np.ndarray, quaternion_xyzw: np.ndarray) -> np.ndarray:

@@ -18,12 +18,13 @@ frame) that the node copies into ``visualization_msgs/MarkerArray`` and ``geomet
 """
 from __future__ import annotations
 
-import colorsys
-import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
+
+from ..style import id_rgb
+from ..transforms import quat_to_yaw, yaw_to_quat
 
 __all__ = ["ConversionError", "PointFieldSpec", "CloudSpec", "ImageSpec", "MarkerSpec", "POINT_FIELD_TYPES",
            "COLOR_ENCODINGS", "DEPTH_ENCODINGS", "cloud_to_points", "image_to_rgb", "image_to_depth",
@@ -276,20 +277,9 @@ class MarkerSpec:
     points: list[tuple[float, float, float]] = field(default_factory=list)
 
 
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Rotation about +z by ``yaw`` rad -> ``(qx, qy, qz, qw)``."""
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
-
-
-def quaternion_to_yaw(q: Sequence[float]) -> float:
-    """``(qx, qy, qz, qw)`` -> heading about +z (rad, in [-pi, pi])."""
-    x, y, z, w = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def track_colour(track_id: int) -> tuple[float, float, float]:
-    """A stable colour per track id (golden-ratio hue steps), RGB 0-1."""
-    return colorsys.hsv_to_rgb((int(track_id) * 0.618033988749895) % 1.0, 0.85, 0.95)
+#: Rotation about +z <-> quaternion ``(qx, qy, qz, qw)``, and the per-id colour: the runtime's own
+#: (:mod:`runtime.transforms`, :mod:`runtime.style`), under the names this module has always exported.
+yaw_to_quaternion, quaternion_to_yaw, track_colour = yaw_to_quat, quat_to_yaw, id_rgb
 
 
 def track_poses(tracks: np.ndarray) -> np.ndarray:

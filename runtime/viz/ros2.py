@@ -20,11 +20,13 @@ x right, y down, z forward). Boxes are the project convention (x, y, z, l, w, h,
 """
 from __future__ import annotations
 
-import colorsys
 from typing import Any
 
 import cv2
 import numpy as np
+
+from ..style import id_rgb
+from ..transforms import rot_to_quat, yaw_to_quat
 
 __all__ = ["TRACK_MSG", "TRACK_ARRAY_MSG", "TOPICS", "make_typestore", "default_msg", "stamp", "header",
            "point_cloud2", "box_markers", "track_markers", "track_array", "tf_message", "static_tfs",
@@ -118,27 +120,13 @@ def header(ts: Any, t: float, frame: str) -> Any:
 
 
 def _quat_yaw(ts: Any, yaw: float) -> Any:
-    return ts.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+    x, y, z, w = yaw_to_quat(yaw)
+    return ts.types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
 
 
 def _quat_matrix(ts: Any, R: np.ndarray) -> Any:
-    """Unit quaternion of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = np.trace(m)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = np.zeros(3)
-        q[i] = 0.25 * s
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-        w = (m[k, j] - m[j, k]) / s
-        x, y, z = q
-    return ts.types["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
+    x, y, z, w = (float(v) for v in rot_to_quat(R))
+    return ts.types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
 
 
 def point_cloud2(ts: Any, t: float, points: np.ndarray, frame: str = "lidar") -> Any:
@@ -152,11 +140,6 @@ def point_cloud2(ts: Any, t: float, points: np.ndarray, frame: str = "lidar") ->
     return ts.types["sensor_msgs/msg/PointCloud2"](
         header=header(ts, t, frame), height=1, width=len(pts), fields=fields, is_bigendian=False, point_step=16,
         row_step=16 * len(pts), data=pts.view(np.uint8).reshape(-1), is_dense=True)
-
-
-def id_rgb(track_id: int) -> tuple[float, float, float]:
-    """A stable colour per track id (golden-ratio hue steps)."""
-    return colorsys.hsv_to_rgb((0.61803398875 * int(track_id)) % 1.0, 0.75, 1.0)
 
 
 def _marker(ts: Any, t: float, frame: str, ns: str, mid: int, mtype: int, rgba: tuple, **fields: Any) -> Any:
