@@ -69,8 +69,8 @@ logger = logging.getLogger(__name__)
 #: Modules timed by :meth:`Pipeline.latency` (``det3d`` / ``det2d``: the detector call and its score threshold;
 #: ``total``: the whole step, input checks and point cleaning included).
 MODULES = ("det3d", "det2d", "conversion", "fusion", "tracking", "total")
-#: ``runtime.pipeline`` used when a runtime config has no such section (``runtime.config.PipelineConfig``'s
-#: defaults).
+#: ``runtime.pipeline``'s defaults (``runtime.config.PipelineConfig``), which the validating loader fills in for
+#: the keys a runtime config lacks.
 DEFAULT_PIPELINE: dict[str, Any] = asdict(PipelineConfig())
 #: ``runtime.pipeline.camera_mode`` / ``camera_policy`` choices.
 CAMERA_MODES = ("sync", "async")
@@ -309,7 +309,7 @@ class Pipeline:
         ``runtime.json``), validated by :func:`runtime.config.runtime_config_dict` (errors name ``source`` and
         the dotted key); ``enable_*`` override ``runtime.pipeline.enable_*`` when not ``None``."""
         cfg = runtime_config_dict(runtime_cfg, source)  # types, ranges, defaults of the keys it lacks
-        pipe = _pipeline_section(cfg)
+        pipe = dict(cfg["pipeline"])
         if enable_lidar is not None:
             pipe["enable_lidar"] = bool(enable_lidar)
         if enable_camera is not None:
@@ -341,16 +341,19 @@ class Pipeline:
         rt = d / "runtime.json"
         if not rt.is_file():
             raise FileNotFoundError(f"{rt}: missing (export.py writes it next to the ONNX models)")
-        cfg = runtime_config_dict(_merge(asdict(load_runtime_config(rt)), overrides or {}),
-                                  f"{rt} with overrides {dict(overrides)}" if overrides else str(rt))
+        cfg = asdict(load_runtime_config(rt))  # validated, every key present; errors name the file
+        source = str(rt)
+        if overrides:
+            source = f"{rt} with overrides {dict(overrides)}"
+            cfg = runtime_config_dict(_merge(cfg, overrides), source)
         if rig is None:
             rig = default_jackal_rig()
         elif not isinstance(rig, RigCalib):
             rig = RigCalib.load(rig)
-        pipe = _pipeline_section(cfg)
+        pipe = cfg["pipeline"]
         lidar = pipe["enable_lidar"] if enable_lidar is None else enable_lidar
         camera = pipe["enable_camera"] if enable_camera is None else enable_camera
-        onnx = dict(cfg.get("onnx") or {})
+        onnx = cfg["onnx"]
         files = model_files(d, onnx, variant)
         det3d = det2d = None
         if lidar:
@@ -359,7 +362,7 @@ class Pipeline:
         if camera:
             from .detector2d import Detector2D
             det2d = Detector2D.from_onnx(_require(files[KIND_YOLO]), **session_kwargs(onnx, KIND_YOLO))
-        return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera, source=str(rt))
+        return cls.from_config(cfg, rig, det3d, det2d, enable_lidar=lidar, enable_camera=camera, source=source)
 
     # ------------------------------------------------------------------------------------------ lifecycle
     def close(self) -> None:
@@ -729,18 +732,6 @@ class Pipeline:
 def _cameras_ran(conv: ConversionResult | None) -> set[str]:
     """Names of the cameras whose detections were lifted into ``conv`` (status OK)."""
     return set() if conv is None else {name for name, st in conv.status.items() if st == STATUS_OK}
-
-
-def _pipeline_section(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """``runtime.pipeline`` of a runtime config; keys it lacks (an export older than them) take the defaults of
-    :data:`DEFAULT_PIPELINE`, logged."""
-    pipe = dict(cfg.get("pipeline") or {})
-    if not pipe:
-        logger.warning("pipeline: runtime config has no 'pipeline' section: using %s", DEFAULT_PIPELINE)
-    missing = {k: v for k, v in DEFAULT_PIPELINE.items() if k not in pipe}
-    if pipe and missing:
-        logger.info("pipeline: runtime config lacks runtime.pipeline keys %s: defaults used", missing)
-    return {**missing, **pipe}
 
 
 def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
