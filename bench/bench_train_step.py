@@ -2,9 +2,11 @@
 
 Stages: ``data`` (the training set's ``__getitem__`` for a whole batch: frame read, augmentation, voxelisation /
 letterbox), ``collate``, ``forward``, ``loss`` (TANet: target assignment and the criterion as ``targets`` and
-``criterion``; YOLO: the criterion), ``backward``, ``optimizer`` (step + zero_grad), and ``step`` (all of them;
-``steps_per_s`` = 1000 / ``step``, what a trainer gets when its DataLoader worker keeps up, i.e. when ``data`` is
-not larger than the rest). The network runs as the trainer runs it (``trainer.num_threads``, bf16 autocast when
+``criterion``; YOLO: the criterion), ``backward``, ``optimizer`` (step + zero_grad), ``step`` (all of them;
+``steps_per_s`` = 1000 / ``step``, all in one process) and ``process`` (all but ``data`` and ``collate``: what
+the training process does; ``steps_per_s_with_worker`` = 1000 / max(``process``, ``data``), what a trainer gets
+with its DataLoader worker on the other core). TANet's CR targets are assigned in ``data`` (the training set
+does it, as in training); ``targets`` is then the FR assignment and the stacking. The network runs as the trainer runs it (``trainer.num_threads``, bf16 autocast when
 ``trainer.cpu_bf16``), with AdamW as the trainer builds it.
 
     .venv/bin/python bench/bench_train_step.py detector=tanet_ped trainer=tanet_cpu [--steps 30]
@@ -79,7 +81,8 @@ def main() -> None:
                 t1 = time.perf_counter()
                 preds = _timed(lambda: task._forward(model, batch), sink["forward"])
                 targets = _timed(lambda: build_targets(task.assigner, task.anchors, preds["box"], batch["gt_boxes"],
-                                                       batch["gt_ignore"]), sink["targets"])
+                                                       batch["gt_ignore"], batch.get("coarse_targets")),
+                                 sink["targets"])
                 loss = _timed(lambda: task.criterion(preds, targets)["loss"], sink["criterion"])
                 sink["loss"].append((time.perf_counter() - t1) * 1e3 - sink["forward"][-1])
             else:
@@ -95,8 +98,10 @@ def main() -> None:
 
         _timed(opt, sink["optimizer"])
         sink["step"].append((time.perf_counter() - t0) * 1e3)
+    stages["process"] = [s - d - c for s, d, c in zip(stages["step"], stages["data"], stages["collate"])]
     med = {f"{k}_ms": round(statistics.median(v), 2) for k, v in stages.items()}
     print(json.dumps({"overrides": args.overrides, **med, "steps_per_s": round(1e3 / med["step_ms"], 3),
+                      "steps_per_s_with_worker": round(1e3 / max(med["process_ms"], med["data_ms"]), 3),
                       "batch_size": tcfg.batch_size, "num_threads": torch.get_num_threads(),
                       "cpu_bf16": tcfg.cpu_bf16, "channels_last": bool(getattr(tcfg, "channels_last", False)), "steps": args.steps, "torch": torch.__version__,
                       "python": platform.python_version()}))

@@ -22,7 +22,7 @@ import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -30,12 +30,15 @@ from datasets.kitti_agv import AgvParams, KittiAgvDataset
 from runtime.config import load_runtime_config
 from runtime.iou import iou_3d
 
-__all__ = ["RANGES", "check_frame", "run_check", "summarise", "main"]
+__all__ = ["RANGES", "Detect", "check_frame", "check_records", "run_check", "summarise", "scalar_metrics", "main"]
 
 log = logging.getLogger(__name__)
 
 RANGES = ((0.0, 5.0), (5.0, 10.0), (10.0, 20.0))
 IOU = 0.25
+
+#: A LiDAR detector: points ``(N, 4)`` (robot LiDAR frame) -> boxes ``(K, 7)``, scores ``(K,)``.
+Detect = Callable[[np.ndarray], Tuple[np.ndarray, np.ndarray]]
 
 
 def check_frame(boxes: np.ndarray, scores: np.ndarray, gt: np.ndarray, gt_ignore: np.ndarray) -> Dict[str, Any]:
@@ -89,12 +92,25 @@ def _bev_png(path: Path, points: np.ndarray, gt: np.ndarray, boxes: np.ndarray, 
 
 def run_check(export_dir: Path, kitti_root: Path, out: Path, frames: Optional[Sequence[str]] = None,
               png: bool = True) -> Dict[str, Any]:
-    """Run the check (module docstring); returns the summary."""
+    """Run the check with an exported detector (module docstring); writes the files and returns the summary."""
     from runtime.detector3d import Detector3D
 
     rt = load_runtime_config(export_dir / "runtime.json")
     det = Detector3D.from_onnx(export_dir / "tanet_ped.onnx")
     thr = float(rt.lidar_score_threshold)
+    records = check_records(det, kitti_root, thr, frames, out / "bev" if png else None)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "frames.json").write_text(json.dumps(records, indent=1))
+    summary = summarise(records, thr)
+    summary.update(export_dir=str(export_dir), kitti_root=str(kitti_root))
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def check_records(detect: Detect, kitti_root: Path, thr: float, frames: Optional[Sequence[str]] = None,
+                  png_dir: Optional[Path] = None) -> List[Dict[str, Any]]:
+    """Per frame, copy and view (full sweep, FOV crop) the verdicts of ``detect`` (points ``(N, 4)`` in the
+    robot's LiDAR frame -> boxes ``(K, 7)``, scores ``(K,)``) above ``thr``; BEV PNGs into ``png_dir`` if given."""
     records = []
     for view, crop in (("full", False), ("fov", True)):
         ds = KittiAgvDataset(kitti_root, "all", AgvParams(crop_to_fov=crop))
@@ -103,24 +119,33 @@ def run_check(export_dir: Path, kitti_root: Path, out: Path, frames: Optional[Se
             if frames and fid not in frames:
                 continue
             s = ds[idx]
-            boxes, scores = det(s.points)
+            boxes, scores = detect(s.points)
             keep = scores >= thr
             boxes, scores = boxes[keep], scores[keep]
             gt = np.asarray(s.boxes.boxes, np.float64).reshape(-1, 7)
             ignore = np.asarray(s.boxes.ignore, bool) | (np.asarray(s.boxes.classes, dtype=object) != "Pedestrian")
             rec = {"frame": fid, "copy": k, "view": view, **check_frame(boxes, scores, gt, ignore)}
             records.append(rec)
-            if png:
-                _bev_png(out / "bev" / f"{fid}_r{k}_{view}.png", s.points, gt[~ignore], boxes,
+            if png_dir is not None:
+                _bev_png(png_dir / f"{fid}_r{k}_{view}.png", s.points, gt[~ignore], boxes,
                          [d["verdict"] for d in rec["detections"]],
                          f"{fid} copy {k} ({view}): {rec['found']}/{rec['pedestrians']} found, "
                          f"{sum(d['verdict'] == 'false' for d in rec['detections'])} false boxes >= {thr:g}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "frames.json").write_text(json.dumps(records, indent=1))
-    summary = summarise(records, thr)
-    summary.update(export_dir=str(export_dir), kitti_root=str(kitti_root))
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+    return records
+
+
+def scalar_metrics(summary: Dict[str, Any], prefix: str = "sim2real") -> Dict[str, float]:
+    """The summary's headline figures as flat floats (for a trainer's log and TensorBoard): per view,
+    ``<prefix>/<view>/recall``, ``.../false_per_sweep`` (mean) and ``.../false_per_sweep_max``."""
+    out: Dict[str, float] = {}
+    for view in ("full", "fov"):
+        v = summary.get(view)
+        if not v:
+            continue
+        out[f"{prefix}/{view}/recall"] = float(v["recall"]) if v["recall"] is not None else float("nan")
+        out[f"{prefix}/{view}/false_per_sweep"] = float(v["false_per_sweep_mean"])
+        out[f"{prefix}/{view}/false_per_sweep_max"] = float(v["false_per_sweep_max"])
+    return out
 
 
 def summarise(records: Sequence[Dict[str, Any]], thr: float) -> Dict[str, Any]:

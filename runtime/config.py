@@ -331,6 +331,11 @@ class PipelineConfig:
     #: Clouds with more points than this (merged or accumulated clouds) are subsampled uniformly to it (counted
     #: ``too_many_points``, warned); an OS1-64 sweep has at most 131,072 points (2048 x 64 mode).
     max_points: int = 300000
+    #: The cloud's intensity column is divided by this, so the detector sees 0..1 (its training unit: KITTI's
+    #: reflectance, the simulator's): 1.0 for drivers that give 0..1, 255 for Ouster's 8-bit reflectivity,
+    #: 65535 for its 16-bit mode. A sweep whose 99th-percentile intensity is still above 1.5 is counted
+    #: ``intensity_out_of_range`` and warned (the likely scale is named) and its intensity clipped to 0..1.
+    intensity_scale: float = 1.0
 
     def __post_init__(self) -> None:
         check_range(f"{self.KEY}.latency_window", self.latency_window, 1)
@@ -339,6 +344,7 @@ class PipelineConfig:
         if not 0.0 <= self.depth_plausible_m[0] < self.depth_plausible_m[1]:
             fail(f"{self.KEY}.depth_plausible_m", list(self.depth_plausible_m), "expected 0 <= min < max (m)")
         check_range(f"{self.KEY}.max_points", self.max_points, 1)
+        check_range(f"{self.KEY}.intensity_scale", self.intensity_scale, 0.0, lo_open=True)
         check_choice(f"{self.KEY}.depth_method", self.depth_method, ("uv_hough", "naive"))
         check_choice(f"{self.KEY}.camera_mode", self.camera_mode, ("sync", "async"))
         check_range(f"{self.KEY}.camera_max_age", self.camera_max_age, 0.0)

@@ -141,6 +141,7 @@ class PipelineParams:
         depth_scale: metres per depth-image unit (0.001: uint16 millimetres).
         depth_plausible_m: ``[min, max]`` (m) of a depth frame's median valid depth; outside: camera skipped.
         max_points: clouds with more points are subsampled uniformly to this many.
+        intensity_scale: the intensity column is divided by this (255: Ouster 8-bit reflectivity) to give 0..1.
     """
 
     enable_lidar: bool
@@ -157,6 +158,7 @@ class PipelineParams:
     depth_scale: float
     depth_plausible_m: tuple
     max_points: int
+    intensity_scale: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "depth_plausible_m", tuple(float(v) for v in self.depth_plausible_m))
@@ -167,6 +169,9 @@ class PipelineParams:
         if not (isinstance(self.depth_scale, (int, float)) and math.isfinite(self.depth_scale)
                 and self.depth_scale > 0):
             raise ValueError(f"PipelineParams.depth_scale must be a number > 0 (m per unit), got {self.depth_scale!r}")
+        if not (isinstance(self.intensity_scale, (int, float)) and math.isfinite(self.intensity_scale)
+                and self.intensity_scale > 0):
+            raise ValueError(f"PipelineParams.intensity_scale must be a number > 0, got {self.intensity_scale!r}")
         for name in ("enable_lidar", "enable_camera", "parallel", "camera_gap_lidar_only"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"PipelineParams.{name} must be a bool, got {getattr(self, name)!r}")
@@ -607,6 +612,25 @@ class Pipeline:
         if padded:
             self._skip("no_intensity", f"point cloud {np.shape(frame.points)} has no intensity column: intensity "
                        f"{MISSING_INTENSITY} used (detections may be weaker)")
+            return pts
+        return self._normalised_intensity(pts)
+
+    def _normalised_intensity(self, pts: np.ndarray) -> np.ndarray:
+        """``pts`` with the intensity divided by ``intensity_scale``; a sweep still above 0..1 (99th percentile
+        > 1.5, on an every-k-th-point subsample) is counted ``intensity_out_of_range``, warned with the likely scale, and clipped."""
+        scale = self.params.intensity_scale
+        if scale != 1.0:
+            pts = pts.copy()  # never the caller's array
+            pts[:, 3] /= np.float32(scale)
+        sub = pts[::max(1, len(pts) // 2048), 3]  # the check on ~2k points: ~0.05 ms a sweep
+        p99 = float(np.percentile(sub, 99)) if len(sub) else 0.0
+        if p99 > 1.5:
+            guess = next((g for g in (255.0, 65535.0) if p99 <= 1.5 * g), None)
+            hint = f"; it looks like 0-{guess:g} (set runtime.pipeline.intensity_scale={guess:g})" if guess else ""
+            self._skip("intensity_out_of_range", f"point intensity up to {p99:.4g} (99th percentile, after "
+                       f"runtime.pipeline.intensity_scale={scale:g}) where the detector expects 0..1{hint}: clipped")
+            pts = pts.copy()
+            np.clip(pts[:, 3], 0.0, 1.0, out=pts[:, 3])
         return pts
 
     def _camera_input(self, frame: Frame) -> dict[int, np.ndarray]:

@@ -18,12 +18,26 @@ __all__ = [
     "is_rigid",
     "check_rigid",
     "yaw_from_se3",
+    "rot_x",
+    "rot_y",
     "quat_to_rot",
     "rot_to_quat",
     "yaw_to_quat",
     "quat_to_yaw",
     "pose_to_se3",
 ]
+
+
+def rot_x(angle: float) -> np.ndarray:
+    """3 x 3 rotation about +x by ``angle`` radians (roll)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle: float) -> np.ndarray:
+    """3 x 3 rotation about +y by ``angle`` radians (pitch; positive tips +x down)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def rot_z(angle: float) -> np.ndarray:

@@ -217,3 +217,33 @@ def test_warm_up_is_in_time_too() -> None:
     at_rate = Tracker(p)
     at_rate.step(box, [0.9], 0.0)
     assert len(at_rate.step(np.concatenate([box, late]), [0.9, 0.9], 0.1)) == 2  # second sweep: warm-up
+
+
+def test_intensity_in_ouster_units_is_named_and_the_scale_option_normalises_it(rig, caplog) -> None:
+    """An Ouster driver's 8-bit reflectivity (0-255) reaches the detector as 0..1 with
+    ``runtime.pipeline.intensity_scale=255``; without it the sweep is counted, warned with the likely scale and
+    clipped, never passed on as values the detector never saw in training."""
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-8, 8, (5000, 3)), rng.uniform(0, 255, 5000)]).astype(np.float32)
+    f = Frame(timestamp=0.0, points=pts, pose=np.eye(4))
+    det = Det3D()
+    with Pipeline.from_config(cfg(enable_camera=False), rig, det, None) as p:
+        with caplog.at_level(logging.WARNING, logger="runtime.pipeline"):
+            p.step(f)
+        assert p.skips["intensity_out_of_range"] == 1 and "intensity_scale=255" in caplog.text
+    seen: list[np.ndarray] = []
+    class Recording(Det3D):
+        def __call__(self, points: np.ndarray):
+            seen.append(points.copy())
+            return super().__call__(points)
+
+    with Pipeline.from_config(cfg(enable_camera=False), rig, Recording(), None) as p:
+        p.step(f)
+        assert float(seen[-1][:, 3].max()) <= 1.0  # clipped
+    with Pipeline.from_config(cfg(enable_camera=False, intensity_scale=255.0), rig, Recording(), None) as p:
+        p.step(f)
+        assert p.skips["intensity_out_of_range"] == 0
+    np.testing.assert_allclose(np.sort(seen[-1][:, 3]), np.sort(pts[:, 3] / 255.0), rtol=1e-6)
+    assert float(pts[:, 3].max()) > 200, "the caller's array is not modified"
+    with pytest.raises(ValueError, match="intensity_scale"):
+        Pipeline.from_config(cfg(enable_camera=False, intensity_scale=0.0), rig, Det3D(), None)

@@ -268,6 +268,33 @@ def test_collate_and_loss_logs(task: TANetPedTask, train_set) -> None:
     assert float(logs["num_pos"]) > 0
 
 
+def test_coarse_targets_from_the_worker_equal_those_assigned_in_the_loss(task: TANetPedTask, train_set) -> None:
+    """The training set assigns the CR targets (in the DataLoader worker); the loss must see the same tensors it
+    would assign itself from the batch's ground truth."""
+    from models.tanet import build_targets
+
+    np.random.seed(2)
+    items = [train_set[0], train_set[3]]
+    assert all("coarse_targets" in it for it in items)
+    for it in items:
+        ct = it["coarse_targets"]
+        assert ct.labels.dtype == np.int8 and ct.dir_targets.dtype == np.int8
+        assert len(ct.labels) == len(task.anchors) and (ct.labels == 1).any()
+    batch = task.collate(items)
+    preds = torch.zeros((2, len(task.anchors), 7))
+    a = build_targets(task.assigner, task.anchors, preds, batch["gt_boxes"], batch["gt_ignore"],
+                      batch["coarse_targets"])
+    b = build_targets(task.assigner, task.anchors, preds, batch["gt_boxes"], batch["gt_ignore"])
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+    with pytest.raises(ValueError, match="precomputed coarse targets"):
+        build_targets(task.assigner, task.anchors, preds, batch["gt_boxes"], batch["gt_ignore"],
+                      batch["coarse_targets"][:1])
+    assert "coarse_targets" not in task.collate([dict(items[0]), {k: v for k, v in items[1].items()
+                                                                  if k != "coarse_targets"}])
+
+
 def test_thirty_steps_on_a_fixed_batch_halve_the_loss(data_root: Path) -> None:
     """Acceptance criterion: 30 AdamW steps on one fixed batch of two augmented simulator frames (with
     pedestrians) at least halve the task's total loss (coarse + fine stage). Network: the widths of
@@ -356,3 +383,25 @@ def test_train_py_smoke_subprocess(tmp_path: Path) -> None:
     assert load_checkpoint(runs[0] / "last.pt")["step"] == 20
     assert list((runs[0] / "tb").glob("events.out.tfevents.*"))
     assert "GENERATING" in res.stdout and "final metrics" in res.stdout
+
+
+_KITTI_SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kitti_sample"
+
+
+@pytest.mark.skipif(not (_KITTI_SAMPLE / "training").is_dir(), reason="../shared/data/kitti_sample not present")
+def test_sim_to_real_figures_are_logged_at_evaluation(data_root: Path, val_set) -> None:
+    """trainer.sim_to_real_kitti_root: every evaluation also runs the sim-to-real check with the model in
+    training (its figures match the check's own summary of the same records) and leaves the model in train mode."""
+    from evaluation.sim_to_real import scalar_metrics
+
+    t = TANetPedTask(_conf(data_root, f"trainer.sim_to_real_kitti_root={_KITTI_SAMPLE}"))
+    torch.manual_seed(0)
+    model = t.build_model().train()
+    m = t.sim_to_real_metrics(model, _KITTI_SAMPLE)
+    assert model.training
+    assert set(m) == {f"sim2real/{v}/{k}" for v in ("full", "fov")
+                      for k in ("recall", "false_per_sweep", "false_per_sweep_max")}
+    assert 0.0 <= m["sim2real/full/recall"] <= 1.0 and m["sim2real/fov/false_per_sweep"] >= 0.0
+    assert scalar_metrics({}) == {}
+    with pytest.raises(FileNotFoundError, match="sim_to_real_kitti_root"):
+        t.sim_to_real_metrics(model, data_root)

@@ -39,8 +39,9 @@ from datasets.augment import AugmentConfig, augment, filter_range
 from datasets.gt_database import GTDatabase
 from datasets.lidar_dataset import LidarFrameDataset, build_lidar_frames, load_or_build_gt_database
 from evaluation.detection3d import evaluate_detections
-from models.tanet import (TANetArch, TANetLoss, build_anchors, build_assigner, build_grid, build_postprocess_params,
-                          build_tanet_from_config, build_targets, collate_samples, predict, prepare_sample)
+from models.tanet import (TANetArch, TANetLoss, TargetAssigner, build_anchors, build_assigner, build_grid,
+                          build_postprocess_params, build_tanet_from_config, build_targets, collate_samples,
+                          compact_targets, predict, prepare_sample)
 from runtime.boxes import bev_corners
 from runtime.postprocess3d import PostProcess3DParams
 from runtime.voxelize import PillarGrid
@@ -82,15 +83,21 @@ def _pillar_item(points: np.ndarray, grid: PillarGrid, rng: Optional[np.random.G
 class TANetTrainSet(Dataset):
     """Augmented training samples of ``frames``: ``{"features" (P, T, 10) float32, "mask" (P, T) bool,
     "means" (P, 3) float32, "coords" (P, 2) int32, "gt_boxes" (M, 7) float32, "gt_ignore" (M,) bool,
-    "frame_id" str}``, boxes cropped to the range (ignore boxes kept wherever they are)."""
+    "frame_id" str}``, boxes cropped to the range (ignore boxes kept wherever they are). With ``assigner`` and
+    ``anchors`` also ``"coarse_targets"``: the sample's CR targets (:func:`models.tanet.compact_targets`),
+    assigned here so that the DataLoader worker does it beside the training step."""
 
     def __init__(self, frames: LidarFrameDataset, grid: PillarGrid, point_cloud_range: Sequence[float],
-                 augment_cfg: Optional[AugmentConfig], database: Optional[GTDatabase]) -> None:
+                 augment_cfg: Optional[AugmentConfig], database: Optional[GTDatabase],
+                 assigner: Optional[TargetAssigner] = None, anchors: Optional[np.ndarray] = None) -> None:
         if len(frames) == 0:
             raise ValueError(f"{frames.name}: the training set is empty")
+        if (assigner is None) != (anchors is None):
+            raise ValueError("TANetTrainSet: give both assigner and anchors, or neither")
         self.frames, self.grid = frames, grid
         self.point_cloud_range = tuple(point_cloud_range)
         self.augment_cfg, self.database = augment_cfg, database
+        self.assigner, self.anchors = assigner, anchors
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -108,6 +115,9 @@ class TANetTrainSet(Dataset):
         item = _pillar_item(points, self.grid, rng)
         item.update(gt_boxes=boxes.boxes.astype(np.float32), gt_ignore=boxes.ignore.astype(bool),
                     frame_id=fr.frame_id)
+        if self.assigner is not None:
+            item["coarse_targets"] = compact_targets(
+                self.assigner.assign(self.anchors, item["gt_boxes"], item["gt_ignore"]))
         return item
 
 
@@ -152,6 +162,8 @@ def collate_items(items: List[Dict[str, Any]]) -> Dict[str, Any]:
                            "gt_ignore": [it["gt_ignore"] for it in items], "frame_ids": [it["frame_id"] for it in items]}
     if "points" in items[0]:
         out["points"] = [it["points"] for it in items]
+    if all("coarse_targets" in it for it in items):
+        out["coarse_targets"] = [it["coarse_targets"] for it in items]
     return out
 
 
@@ -266,7 +278,8 @@ class TANetPedTask(Task):
 
     def train_dataset(self) -> Dataset:
         frames = self._frames("train", self.conf.dataset.hard_negative_weight)
-        return TANetTrainSet(frames, self.grid, self.det.point_cloud_range, self.augment_cfg, self.gt_database(frames))
+        return TANetTrainSet(frames, self.grid, self.det.point_cloud_range, self.augment_cfg, self.gt_database(frames),
+                             self.assigner, self.anchors)
 
     def val_dataset(self) -> Dataset:
         # Trainer._build_data calls this on the main rank only: no collective here.
@@ -297,7 +310,8 @@ class TANetPedTask(Task):
         return model(batch["features"], batch["mask"], batch["means"], batch["coords"], batch["batch_size"])
 
     def _loss_terms(self, preds: Dict[str, torch.Tensor], batch: Dict[str, Any]) -> Dict[str, torch.Tensor]:
-        targets = build_targets(self.assigner, self.anchors, preds["box"], batch["gt_boxes"], batch["gt_ignore"])
+        targets = build_targets(self.assigner, self.anchors, preds["box"], batch["gt_boxes"], batch["gt_ignore"],
+                                batch.get("coarse_targets"))
         return self.criterion(preds, targets)
 
     def loss(self, model: nn.Module, batch: Dict[str, Any]) -> Tuple[torch.Tensor, Dict[str, Scalar]]:
@@ -320,7 +334,38 @@ class TANetPedTask(Task):
         metrics["loss"] = loss_sum / max(n_batches, 1)
         metrics["num_frames"] = float(len(predictions))
         metrics["primary"] = metrics[PRIMARY]
+        root = self.conf.trainer.sim_to_real_kitti_root
+        if root:
+            metrics.update(self.sim_to_real_metrics(model, Path(root)))
         return metrics
+
+    def sim_to_real_metrics(self, model: nn.Module, kitti_root: Path) -> Dict[str, float]:
+        """``evaluation.sim_to_real`` with ``model`` on the KITTI object frames of ``kitti_root`` (every copy,
+        full sweep and FOV crop, boxes above ``detector.score_threshold``): ``sim2real/<view>/...`` figures."""
+        from evaluation.sim_to_real import check_records, scalar_metrics, summarise
+
+        if not (kitti_root / "training").is_dir():
+            raise FileNotFoundError(f"trainer.sim_to_real_kitti_root={kitti_root}: no training/ folder (a KITTI "
+                                    "object root)")
+        was_training = model.training
+        model.eval()
+
+        def detect(points: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+            batch = collate_items([{**dict(zip(("features", "mask", "means", "coords"),
+                                               prepare_sample(points, self.grid))),
+                                    "gt_boxes": np.zeros((0, 7), np.float32), "gt_ignore": np.zeros(0, bool),
+                                    "frame_id": ""}])
+            with torch.no_grad():
+                return predict(self._forward(model, batch), self.anchors, self.post)[0]
+
+        try:
+            records = check_records(detect, kitti_root, float(self.det.score_threshold))
+        finally:
+            model.train(was_training)
+        out = scalar_metrics(summarise(records, float(self.det.score_threshold)))
+        log.info("sim-to-real on %s: %s", kitti_root, ", ".join(f"{k.split('/', 1)[1]} {v:.3g}"
+                                                               for k, v in out.items()))
+        return out
 
     def images_for_tensorboard(self, model: nn.Module, batch: Dict[str, Any]) -> Dict[str, np.ndarray]:
         """BEV views of the first validation frames, detections at ``detector.score_threshold``."""

@@ -85,6 +85,11 @@ class TrainerConfig:
     #: Steps over which the EMA's decay ramps up, ``ema_decay * (1 - exp(-step / ema_ramp_steps))`` (YOLOv5's
     #: ``tau``), so the random initial weights are forgotten quickly.
     ema_ramp_steps: int = 2000
+    #: TANet-ped: a KITTI object root (holding ``training/``) to run the sim-to-real check on at every
+    #: evaluation (``evaluation.sim_to_real`` with the model being trained: real pedestrians found and false
+    #: boxes per sweep, logged as ``sim2real/...``), so a run shows when more simulator training stops helping
+    #: on real LiDAR. Empty: off. Other detectors ignore it.
+    sim_to_real_kitti_root: str = ""
 
     def __post_init__(self) -> None:
         k = self.KEY

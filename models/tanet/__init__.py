@@ -12,11 +12,11 @@ from .build import (build_anchor_spec, build_anchors, build_assigner, build_grid
                     build_tanet_from_config)
 from .detector import OUTPUT_NAMES, TANetPed, TANetPedExport, predict
 from .loss import TANetLoss
-from .targets import AssignedTargets, TargetAssigner, assign_targets, build_targets, fine_targets
+from .targets import AssignedTargets, TargetAssigner, assign_targets, build_targets, compact_targets, fine_targets
 
 __all__ = [
     "TANetArch", "TANetPed", "TANetPedExport", "OUTPUT_NAMES", "predict", "TANetLoss",
-    "AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets",
+    "AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets", "compact_targets",
     "PillarBatch", "PillarSample", "collate_samples", "prepare_sample",
     "build_grid", "build_anchor_spec", "build_anchors", "build_tanet_from_config", "build_postprocess_params",
     "build_assigner",

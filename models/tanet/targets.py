@@ -6,7 +6,8 @@ regression: the CR output serves as new anchors for FR): labels from the BEV IoU
 ground truth, box targets encoded relative to the coarse box, direction targets from the ground-truth yaw.
 They are computed in numpy on the detached coarse predictions after the forward pass
 (:func:`fine_targets`, or both at once with :func:`build_targets`), so no gradient flows through the FR
-anchors, exactly as for fixed anchors. A coarse box that decodes to a non-finite value is ignored (label -1).
+anchors, exactly as for fixed anchors. The CR targets need only the sample, so training assigns them in the
+DataLoader worker, beside the step (:func:`compact_targets` keeps what it sends small). A coarse box that decodes to a non-finite value is ignored (label -1).
 
 Rules (:func:`assign_targets`), for anchors ``(A, 7)`` and ground truth ``(M, 7)`` with ignore flags ``(M,)``
 (ignore boxes: ``Person_sitting``, ``Cyclist``, ``DontCare``, ... decided by the dataset):
@@ -29,7 +30,7 @@ from torch import Tensor
 from runtime.box_coding import decode_boxes, direction_target, encode_boxes
 from runtime.iou import iou_bev
 
-__all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets"]
+__all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets", "compact_targets"]
 
 
 @dataclass
@@ -160,14 +161,22 @@ def fine_targets(assigner: TargetAssigner, coarse_deltas: np.ndarray, anchors: n
 
 def _stack(targets: Sequence[AssignedTargets], suffix: str, device: torch.device) -> Dict[str, Tensor]:
     return {
-        f"labels{suffix}": torch.from_numpy(np.stack([t.labels for t in targets])).to(device),
+        f"labels{suffix}": torch.from_numpy(np.stack([t.labels for t in targets]).astype(np.int64)).to(device),
         f"box{suffix}": torch.from_numpy(np.stack([t.box_targets for t in targets])).to(device),
-        f"dir{suffix}": torch.from_numpy(np.stack([t.dir_targets for t in targets])).to(device),
+        f"dir{suffix}": torch.from_numpy(np.stack([t.dir_targets for t in targets]).astype(np.int64)).to(device),
     }
 
 
+def compact_targets(t: AssignedTargets) -> AssignedTargets:
+    """``t`` with int8 labels and direction bins and no ``matched_gt`` (1/9 of the bytes a DataLoader worker
+    sends per sample; :func:`build_targets` widens them back to int64). Needs ``num_dir_bins <= 127``."""
+    return AssignedTargets(t.labels.astype(np.int8), t.box_targets, t.dir_targets.astype(np.int8),
+                           np.zeros(0, np.int64))
+
+
 def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_preds: Tensor,
-                  gt_boxes: Sequence[np.ndarray], gt_ignore: Sequence[Optional[np.ndarray]]) -> Dict[str, Tensor]:
+                  gt_boxes: Sequence[np.ndarray], gt_ignore: Sequence[Optional[np.ndarray]],
+                  coarse: Optional[Sequence[AssignedTargets]] = None) -> Dict[str, Tensor]:
     """CR and FR targets of a batch, as tensors for :class:`models.tanet.loss.TANetLoss`.
 
     Args:
@@ -176,6 +185,9 @@ def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_pred
         coarse_box_preds: ``(B, A, 7)`` the forward pass's ``"box"`` output (detached here).
         gt_boxes: per sample ``(M_b, 7)``.
         gt_ignore: per sample ``(M_b,)`` bool or ``None``.
+        coarse: the CR targets per sample when already assigned (they depend on the fixed anchors and the
+            ground truth only, so the training set's DataLoader worker assigns them: ``assigner.assign(anchors,
+            gt_boxes, gt_ignore)``, bit-identical); ``None``: assigned here.
 
     Returns:
         ``labels`` ``(B, A)`` int64, ``box`` ``(B, A, 7)`` float32, ``dir`` ``(B, A)`` int64 and the same with a
@@ -184,7 +196,11 @@ def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_pred
     B = coarse_box_preds.shape[0]
     if len(gt_boxes) != B or len(gt_ignore) != B:
         raise ValueError(f"build_targets: batch of {B} but {len(gt_boxes)} gt lists and {len(gt_ignore)} flags")
+    if coarse is None:
+        coarse = [assigner.assign(anchors, g, i) for g, i in zip(gt_boxes, gt_ignore)]
+    elif len(coarse) != B or any(len(t.labels) != len(anchors) for t in coarse):
+        raise ValueError(f"build_targets: {len(coarse)} precomputed coarse targets for a batch of {B} and "
+                         f"{len(anchors)} anchors (were they assigned with other anchors?)")
     deltas = coarse_box_preds.detach().float().cpu().numpy()
-    coarse = [assigner.assign(anchors, g, i) for g, i in zip(gt_boxes, gt_ignore)]
     fine = [fine_targets(assigner, deltas[b], anchors, gt_boxes[b], gt_ignore[b]) for b in range(B)]
     return {**_stack(coarse, "", coarse_box_preds.device), **_stack(fine, "_fine", coarse_box_preds.device)}
