@@ -23,3 +23,4 @@ sim:
       train: {sequences: 2, frames: 6, camera_stride: 3}
       val: {sequences: 1, frames: 4, camera_stride: 2}
       test: {sequences: 1, frames: 4, camera_stride: 2}
+      test_kitti: {sequences: 1, frames: 2, camera_stride: 0}
