@@ -153,7 +153,7 @@ def test_tanet_cpu_preset_narrows_tanet_only():
     assert conf.trainer.num_threads == 1  # one intra-op thread beside the DataLoader worker on two cores
     over = configs.to_dataclass(configs.compose_config(["trainer=tanet_cpu", "detector.arch.num_filters=[8,8,8]"]))
     assert over.detector.arch.num_filters == [8, 8, 8]  # the command line wins over the preset
-    assert conf.detector.max_points_per_pillar == 32 and conf.detector.arch.layer_strides == [2, 2, 1]
+    assert conf.detector.max_points_per_pillar == 32 and conf.detector.arch.layer_strides == [1, 2, 2]
     # TANet-only keys: with another detector composition fails naming the first of them
     _fails_naming(["detector=yolo_person", "trainer=tanet_cpu"], "detector.max_points_per_pillar")
 

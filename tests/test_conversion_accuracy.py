@@ -15,7 +15,8 @@ from runtime.conversion import ConversionParams
 
 def test_centre_depth_errors_on_simulated_frames() -> None:
     cfg = small_test_config(frames=1, width=320, height=240, people=(8.0, 12.0))
-    samples = [fr.sample for fr in SequenceSimulator(cfg, seed=4, frames=1, camera_stride=1)]
+    # Two scenes: with the simulator's clutter (props) one scene may show fewer than five people within 5 m.
+    samples = [fr.sample for seed in (4, 5) for fr in SequenceSimulator(cfg, seed=seed, frames=1, camera_stride=1)]
     params = ConversionParams.from_dict(dataclasses.asdict(ConversionConfig()))
     res = centre_depth_errors(samples, params, progress=False)
     z = res["z_true"]

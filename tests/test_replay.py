@@ -33,7 +33,9 @@ def sequence(tmp_path_factory) -> Path:
     from datasets.sim.simulator import SequenceSimulator
 
     cfg = small_test_config(frames=N_FRAMES, width=160, height=120, people=(4.0, 6.0))
-    sim = SequenceSimulator(cfg, seed=5, frames=N_FRAMES, camera_stride=1, name="replay_seq")
+    # seed 12: five people 2.5-9 m from the robot in every frame (with the simulator's clutter props, the earlier
+    # seed 5 put three of its five beyond the LiDAR detector's 10 m range)
+    sim = SequenceSimulator(cfg, seed=12, frames=N_FRAMES, camera_stride=1, name="replay_seq")
     root = tmp_path_factory.mktemp("robot")
     with RobotSequenceWriter(root, "replay_seq", sim.rig) as w:
         for f in sim:
@@ -155,7 +157,8 @@ def test_replay_of_a_rosbag(tmp_path: Path, monkeypatch) -> None:
     for i in range(3):
         t = 50.0 + 0.1 * i
         msgs.append(("/ouster/points", "sensor_msgs/msg/PointCloud2", t,
-                     _cloud(t, rng.uniform(-5, 5, (200, 4)).astype(np.float32))))
+                     _cloud(t, np.column_stack([rng.uniform(-5, 5, (200, 3)),  # intensity in the detector's 0..1
+                                                             rng.uniform(0, 1, 200)]).astype(np.float32))))
         for k in range(5):
             msgs.append((f"/cam{k}/color/image_raw", "sensor_msgs/msg/Image", t,
                          _image(t, rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), "rgb8")))

@@ -206,8 +206,9 @@ def test_split_seeds_disjoint() -> None:
 
     cfg = SimConfig()
     seeds = {s: {x.seed for x in sequence_specs(cfg, s)} for s in cfg.generation.splits}
-    assert set(seeds) == {"train", "val", "test"}
-    assert not (seeds["train"] & seeds["val"]) and not (seeds["train"] & seeds["test"]) and not (seeds["val"] & seeds["test"])
+    assert set(seeds) == {"train", "val", "test", "test_kitti"}
+    names = sorted(seeds)
+    assert all(not (seeds[a] & seeds[b]) for i, a in enumerate(names) for b in names[i + 1:])
     check_disjoint_seeds(cfg)
     bad = SimConfig()
     bad.generation.splits = {"a": SplitConfig(3, 2, 1, 0), "b": SplitConfig(3, 2, 1, 2)}

@@ -38,7 +38,8 @@ CHECKPOINT_KEYS = ("format_version", "step", "model", "ema", "optimizer", "sched
 #: deploy-time sections (``runtime``, ``export``, ``eval``) do not change what is trained either.
 RUN_HASH_EXCLUDE = ("work_dir", "data_root", "split", "dataset.root", "dataset.kitti.root", "trainer.run_name",
                     "trainer.resume", "trainer.tensorboard", "trainer.log_every", "trainer.num_workers",
-                    "trainer.device", "detector.cache_images_gb", "runtime", "export", "eval")
+                    "trainer.device", "trainer.sim_to_real_kitti_root", "detector.cache_images_gb", "runtime",
+                    "export", "eval")
 
 #: Keys (dotted) added after runs were measured, left out of the run hash while they hold these values, which
 #: train exactly as the code did before the key existed (EMA off: nothing averaged, nothing else changes). So a

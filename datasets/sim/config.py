@@ -16,8 +16,9 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
 __all__ = [
-    "RoomConfig", "FurnitureConfig", "MaterialConfig", "PedestrianConfig", "CrowdConfig", "RobotConfig",
-    "LidarConfig", "CameraConfig", "DepthConfig", "LabelConfig", "MocapConfig", "SplitConfig", "GenerationConfig",
+    "RoomConfig", "FurnitureConfig", "MaterialConfig", "OutdoorConfig", "PedestrianConfig", "CrowdConfig", "RobotConfig",
+    "LidarConfig", "LidarModelConfig", "RandomisationConfig", "CameraConfig", "DepthConfig", "LabelConfig",
+    "MocapConfig", "SplitConfig", "GenerationConfig",
     "SimConfig", "config_hash", "config_to_dict", "small_test_config",
 ]
 
@@ -42,6 +43,7 @@ class RoomConfig:
     door_width: Range = (0.9, 1.3)
     door_height: Range = (2.0, 2.2)
     doors_per_wall: Range = (0.0, 2.0)  # drawn as an integer in [low, high]
+    outdoor_prob: float = 0.0  # probability a scene is outdoor-like (OutdoorConfig) instead of a room / corridor
 
 
 @dataclass
@@ -65,6 +67,21 @@ class FurnitureConfig:
     chairs_per_table: Range = (0.0, 3.0)
     wall_clearance: float = 0.6  # free margin kept along walls for furniture placement
     nav_cell: float = 0.1  # occupancy grid cell for navigation (metres)
+    # Person-sized / pole-like non-person props (hard negatives; datasets/sim/props.py), per 100 m^2 like the above.
+    coat_racks_per_100m2: Range = (0.0, 1.5)
+    floor_lamps_per_100m2: Range = (0.0, 1.5)
+    bins_per_100m2: Range = (0.0, 2.0)
+    bicycles_per_100m2: Range = (0.0, 1.0)
+    signs_per_100m2: Range = (0.0, 1.0)  # standing signs and whiteboards on legs
+    coat_rack_height: Range = (1.6, 1.9)
+    coats_per_rack: Range = (0.0, 3.0)  # coats hanging on a rack, integer in [low, high]
+    floor_lamp_height: Range = (1.4, 1.9)
+    bin_height: Range = (0.4, 1.0)
+    bin_diameter: Range = (0.25, 0.6)
+    bicycle_wheel_diameter: Range = (0.6, 0.72)
+    sign_width: Range = (0.4, 1.8)  # boards wider than 0.9 m are whiteboards on two legs, else signs on one pole
+    sign_height: Range = (1.2, 2.0)  # top of the board above the floor
+    prop_gap: float = 0.5  # free space kept between a prop and other objects (walkers pass between them)
 
 
 @dataclass
@@ -84,6 +101,68 @@ class MaterialConfig:
     texture_scale: Range = (0.05, 0.6)  # spatial period of procedural textures (metres)
     texture_contrast: Range = (0.05, 0.3)
     shirt_pattern_prob: float = 0.35  # shirts with stripes instead of plain cloth
+    # Props and outdoor scenes (LiDAR reflectivity 0..1).
+    pole_reflectivity: Range = (0.5, 0.85)  # metal: poles, racks, lamp stands, bike frames, bollards
+    bark_reflectivity: Range = (0.1, 0.3)
+    vegetation_reflectivity: Range = (0.15, 0.45)  # canopies, bushes
+    car_paint_reflectivity: Range = (0.25, 0.6)  # car windows use the glass material
+    rubber_reflectivity: Range = (0.03, 0.15)  # tyres, car interiors, saddles
+    sign_reflectivity: Range = (0.7, 1.0)  # retro-reflective sign plates and bollard bands
+    ground_reflectivity: Range = (0.08, 0.3)  # asphalt / paving of the open area
+    concrete_reflectivity: Range = (0.25, 0.55)  # pavements, kerbs, low walls
+    facade_reflectivity: Range = (0.2, 0.7)
+
+
+@dataclass
+class OutdoorConfig:
+    """Outdoor-like scenes (``RoomConfig.outdoor_prob``): an open paved area without a ceiling, facades and low
+    walls with gaps at the edges, raised pavements with kerbs, street furniture (world frame, metres).
+
+    Counts ``*_per_100m2`` are drawn like :class:`FurnitureConfig`'s (scaled by the open area / 100 m^2);
+    ``cars``, ``kerb_sides`` and ``bollards_per_row`` are integers in ``[low, high]``. Bins, bicycles and signs
+    take their sizes from :class:`FurnitureConfig`.
+    """
+
+    length: Range = (20.0, 40.0)
+    width: Range = (15.0, 30.0)
+    ground_margin: float = 15.0  # the ground plane reaches this far beyond the area (seen through the gaps)
+    segment_length: Range = (4.0, 12.0)  # each edge is cut into segments: a facade, a low wall or a gap
+    facade_prob: float = 0.55
+    low_wall_prob: float = 0.25  # else a gap
+    facade_height: Range = (3.5, 12.0)
+    facade_thickness: Range = (0.3, 0.6)
+    window_prob: float = 0.6  # facade segments with rows of glass windows
+    pilaster_prob: float = 0.4  # facade segments with columns standing proud of the face (rows along walls)
+    low_wall_height: Range = (0.4, 1.2)
+    kerb_sides: Range = (1.0, 2.0)  # sides with a raised pavement whose edge is a kerb
+    kerb_height: Range = (0.10, 0.20)
+    pavement_depth: Range = (1.5, 4.0)
+    trees_per_100m2: Range = (0.3, 1.5)
+    tree_diameter: Range = (0.15, 0.5)
+    tree_height: Range = (2.0, 5.0)  # trunk
+    canopy_prob: float = 0.6  # trees with a canopy blob around the top of the trunk (above head height)
+    canopy_radius: Range = (1.0, 2.5)
+    bushes_per_100m2: Range = (0.5, 3.0)
+    bush_size: Range = (0.5, 1.5)
+    bollard_rows_per_100m2: Range = (0.0, 0.5)
+    bollards_per_row: Range = (2.0, 8.0)
+    bollard_spacing: Range = (1.2, 2.5)
+    bollard_diameter: Range = (0.10, 0.20)
+    bollard_height: Range = (0.8, 1.1)
+    cars: Range = (0.0, 8.0)  # parked in a row along one or two sides
+    car_length: Range = (4.0, 4.8)
+    car_width: Range = (1.7, 1.9)
+    car_height: Range = (1.4, 1.6)
+    car_gap: Range = (0.6, 3.0)  # between parked cars
+    poles_per_100m2: Range = (0.2, 1.0)
+    pole_diameter: Range = (0.08, 0.2)
+    pole_height: Range = (3.0, 6.0)
+    street_light_prob: float = 0.5  # poles with an arm and a lamp head, else a sign plate
+    bins_per_100m2: Range = (0.0, 0.8)
+    bicycles_per_100m2: Range = (0.0, 0.8)
+    signs_per_100m2: Range = (0.0, 0.4)
+    pavement_prop_prob: float = 0.6  # trees, poles, bollard rows, bins stand on a pavement when there is one
+    prop_gap: float = 0.8  # free space kept between outdoor props
 
 
 @dataclass
@@ -154,6 +233,7 @@ class LidarConfig:
     beams: int = 64
     columns: int = 1024
     vfov_deg: Range = (-16.6, 16.6)  # beam elevations, uniform between these
+    elevations_deg: tuple[float, ...] = ()  # explicit beam elevations (top first); empty: uniform in vfov_deg
     rate_hz: float = 10.0
     height: float = 0.50  # above the floor
     min_range: float = 0.3
@@ -164,6 +244,96 @@ class LidarConfig:
     intensity_range_ref: float = 20.0  # intensity falls off as 1 / (1 + (r / ref)^2)
     intensity_cos_power: float = 1.0
     intensity_noise_sigma: float = 0.02
+
+
+@dataclass
+class LidarModelConfig:
+    """One LiDAR a randomised sequence may be simulated with (replaces those fields of :class:`LidarConfig`).
+
+    ``weight``: relative probability of the model; ``elevations_deg`` empty: ``beams`` uniform in ``vfov_deg``.
+    ``intensity``: what the sensor's driver reports, both mapped to the detector's 0..1 at the format boundary:
+    ``"reflectivity"`` (range-compensated, Ouster's reflectivity channel / 255) or ``"signal"`` (falls off with
+    range, like KITTI's HDL-64 reflectance 0..1).
+    """
+
+    weight: float = 1.0
+    beams: int = 64
+    columns: int = 1024
+    vfov_deg: Range = (-16.6, 16.6)
+    elevations_deg: tuple[float, ...] = ()
+    range_noise_sigma: float = 0.015
+    max_range: float = 100.0
+    intensity: str = "signal"
+
+
+def _hdl64_elevations() -> tuple[float, ...]:
+    """Velodyne HDL-64E (KITTI's LiDAR): 32 upper beams +2.0 .. -8.33 deg, 32 lower beams -8.83 .. -24.33 deg."""
+    upper = [2.0 - i * (10.33 / 31) for i in range(32)]
+    lower = [-8.83 - i * (15.5 / 31) for i in range(32)]
+    return tuple(round(v, 3) for v in upper + lower)
+
+
+def _default_lidar_models() -> dict[str, LidarModelConfig]:
+    return {
+        "os1_64": LidarModelConfig(weight=0.4),
+        "hdl64": LidarModelConfig(weight=0.25, beams=64, columns=2048, vfov_deg=(-24.33, 2.0),
+                                  elevations_deg=_hdl64_elevations(), range_noise_sigma=0.02, max_range=120.0),
+        "os1_32": LidarModelConfig(weight=0.2, beams=32, columns=1024, vfov_deg=(-22.5, 22.5),
+                                   intensity="reflectivity"),
+        "vlp16": LidarModelConfig(weight=0.15, beams=16, columns=1800, vfov_deg=(-15.0, 15.0),
+                                  range_noise_sigma=0.03),
+    }
+
+
+@dataclass
+class RandomisationConfig:
+    """Per-sequence domain randomisation of the splits with ``randomise: true`` (docs/sim.md, "Domain
+    randomisation"): the LiDAR and the scene mix. The points and labels are always written in the robot's reference LiDAR frame
+    (:attr:`LidarConfig.height` above the floor, level): a sensor simulated at height ``h`` has its cloud moved
+    by ``h - lidar.height`` in z, as ``datasets.kitti_agv`` moves KITTI (1.73 m -> 0.50 m); its tilt is left in
+    (an uncalibrated mounting error).
+
+    Attributes:
+        enabled: off: randomised splits are simulated like the others.
+        models: the LiDAR models to draw from (``weight`` each).
+        height_prob: probability that a sequence draws its mounting height from ``height_range`` (else
+            ``lidar.height``).
+        height_range: metres above the floor.
+        tilt_deg: pitch and roll drawn uniformly in ``+-tilt_deg``.
+        kitti_prob: probability that a sequence is simulated in the **KITTI-AGV geometry**: the ``kitti_model``
+            at ``kitti_height``, the cloud moved down to the reference height and cropped to the front camera's
+            field of view (``kitti_hfov_deg`` x ``kitti_vfov_deg``, centred on one of ``kitti_copies``
+            azimuths, as the rotated copies of ``datasets.kitti_agv``); only pedestrians inside the crop are
+            labelled.
+        dropout_prob, range_noise_scale: per sequence, the random-missing-return probability and a factor on the
+            model's range noise.
+        beam_dropout_prob: per sequence, the probability that a beam is dead for the whole sequence (drawn
+            per beam in this range).
+        mixed_pixel_prob: per sequence, the fraction of returns at a range jump (> ``mixed_pixel_jump`` m to
+            the next column) placed between the two surfaces (a beam footprint split over an edge).
+        intensity_gain: per sequence, a gain on the intensity (sensor-to-sensor calibration differences).
+        outdoor_prob: probability that a randomised sequence is an outdoor-like scene (``room.outdoor_prob``
+            for the others); 0: indoor only.
+    """
+
+    enabled: bool = True
+    models: dict[str, LidarModelConfig] = field(default_factory=_default_lidar_models)
+    height_prob: float = 0.5
+    height_range: Range = (0.3, 1.8)
+    tilt_deg: float = 1.5
+    kitti_prob: float = 0.2
+    kitti_model: str = "hdl64"
+    kitti_height: float = 1.73
+    kitti_hfov_deg: float = 81.0
+    kitti_vfov_deg: Range = (-15.7, 13.4)
+    kitti_copies: int = 5
+    dropout_prob: Range = (0.0, 0.08)
+    range_noise_scale: Range = (0.7, 2.0)
+    beam_dropout_prob: Range = (0.0, 0.06)
+    mixed_pixel_prob: Range = (0.0, 0.4)
+    mixed_pixel_jump: float = 0.3
+    intensity_gain: Range = (0.6, 1.4)
+    outdoor_prob: float = 0.3
 
 
 @dataclass
@@ -241,6 +411,8 @@ class SplitConfig:
     frames: int  # LiDAR frames per sequence (10 Hz)
     camera_stride: int  # render the cameras every this many LiDAR frames (0 = never)
     seed_base: int  # scene seeds are seed_base + index: disjoint ranges per split
+    randomise: bool = False  # domain randomisation (SimConfig.randomisation) for this split's sequences
+    kitti_geometry: bool = False  # every sequence in the KITTI-AGV geometry (nothing else randomised)
 
 
 @dataclass
@@ -249,9 +421,11 @@ class GenerationConfig:
 
     seed: int = 0
     splits: dict[str, SplitConfig] = field(default_factory=lambda: {
-        "train": SplitConfig(sequences=16, frames=200, camera_stride=8, seed_base=0),
+        "train": SplitConfig(sequences=16, frames=200, camera_stride=8, seed_base=0, randomise=True),
         "val": SplitConfig(sequences=4, frames=150, camera_stride=10, seed_base=1_000_000),
         "test": SplitConfig(sequences=2, frames=600, camera_stride=10, seed_base=2_000_000),
+        "test_kitti": SplitConfig(sequences=2, frames=200, camera_stride=0, seed_base=3_000_000,
+                                  kitti_geometry=True),
     })
     data_root: str = _nohash("data_cache")
     workers: int = _nohash(2)
@@ -270,13 +444,15 @@ class SimConfig:
     crowd: CrowdConfig = field(default_factory=CrowdConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
+    randomisation: RandomisationConfig = field(default_factory=RandomisationConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     depth: DepthConfig = field(default_factory=DepthConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
     mocap: MocapConfig = field(default_factory=MocapConfig)
+    outdoor: OutdoorConfig = field(default_factory=OutdoorConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
     substeps: int = 10  # motion integration steps per LiDAR frame
-    version: int = 3  # bump when the simulator's output changes for the same parameters
+    version: int = 4  # bump when the simulator's output changes for the same parameters
 
 
 def _hashable(obj: Any) -> Any:

@@ -84,6 +84,8 @@ class SequenceSpec:
     frames: int
     camera_stride: int
     hard_negative: bool = False
+    randomise: bool = False
+    kitti_geometry: bool = False
 
 
 def _hard_negative_indices(n: int, ratio: float) -> set[int]:
@@ -106,7 +108,9 @@ def sequence_specs(cfg: SimConfig, split: str) -> list[SequenceSpec]:
     base = int(cfg.generation.seed) * 10_000_000 + int(sc.seed_base)
     neg = _hard_negative_indices(sc.sequences, cfg.crowd.hard_negative_ratio)
     return [SequenceSpec(split=split, index=k, name=f"{split}_{k:03d}", seed=base + k, frames=sc.frames,
-                         camera_stride=sc.camera_stride, hard_negative=k in neg) for k in range(sc.sequences)]
+                         camera_stride=sc.camera_stride, hard_negative=k in neg, randomise=sc.randomise,
+                         kitti_geometry=sc.kitti_geometry)
+            for k in range(sc.sequences)]
 
 
 def check_disjoint_seeds(cfg: SimConfig) -> None:
@@ -139,7 +143,8 @@ def is_split_complete(cfg: SimConfig, split: str) -> bool:
 def iter_sequence(cfg: SimConfig, spec: SequenceSpec) -> Iterator[SimFrame]:
     """Simulate one sequence in memory (frames with ground truth); nothing is written."""
     sim = SequenceSimulator(cfg, seed=spec.seed, frames=spec.frames, camera_stride=spec.camera_stride, name=spec.name,
-                            hard_negative=spec.hard_negative)
+                            hard_negative=spec.hard_negative, randomise=spec.randomise,
+                            kitti_geometry=spec.kitti_geometry)
     yield from sim
 
 
@@ -311,7 +316,8 @@ def _write_sequence(args: tuple[SimConfig, SequenceSpec, str, Any]) -> dict[str,
     c0 = time.process_time()
     out = Path(root) / spec.name
     sim = SequenceSimulator(cfg, seed=spec.seed, frames=spec.frames, camera_stride=spec.camera_stride, name=spec.name,
-                            hard_negative=spec.hard_negative)
+                            hard_negative=spec.hard_negative, randomise=spec.randomise,
+                            kitti_geometry=spec.kitti_geometry)
     meta = {"simulator": "datasets.sim", "config_hash": config_hash(cfg), "split": spec.split, "seed": spec.seed,
             "scene": sim.static.kind, "scene_size_m": [sim.static.length, sim.static.width, sim.static.ceiling],
             "people": len(sim.people), "hard_negative": sim.hard_negative, "camera_stride": spec.camera_stride}

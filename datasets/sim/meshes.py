@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Mesh", "box", "ellipsoid", "tapered_cylinder", "loft", "merge", "transform", "vertex_normals"]
+__all__ = ["Mesh", "box", "ellipsoid", "tapered_cylinder", "cylinder", "tube", "torus", "prism", "loft", "merge",
+           "transform", "pose", "vertex_normals"]
 
 
 @dataclass
@@ -98,6 +99,97 @@ def tapered_cylinder(length: float, r_top: tuple[float, float], r_bottom: tuple[
     return Mesh(np.concatenate(V).astype(np.float64), np.asarray(tris, dtype=np.int32))
 
 
+def cylinder(radius: float, height: float, base: tuple[float, float, float] | np.ndarray = (0, 0, 0), n_seg: int = 16,
+             top_radius: float | None = None) -> Mesh:
+    """Upright closed circular cylinder standing on ``base`` (its bottom centre) up to ``base z + height``.
+
+    ``top_radius`` (default ``radius``) makes a truncated cone (a lamp shade, a bin wider at the top).
+    """
+    rt = radius if top_radius is None else top_radius
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(base, dtype=np.float64) + np.array([0.0, 0.0, height])
+    return transform(tapered_cylinder(height, (rt, rt), (radius, radius), n_seg=n_seg), T)
+
+
+def _frame_along(direction: np.ndarray) -> np.ndarray:
+    """Right-handed rotation ``(3, 3)`` whose third column is the unit vector ``direction``."""
+    z = np.asarray(direction, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def tube(a: tuple[float, float, float] | np.ndarray, b: tuple[float, float, float] | np.ndarray, radius: float,
+         n_seg: int = 8) -> Mesh:
+    """Closed circular cylinder of ``radius`` whose axis runs from point ``a`` to point ``b`` (a frame tube, an arm)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    length = float(np.linalg.norm(b - a))
+    if length <= 0:
+        raise ValueError("tube: a and b coincide")
+    T = np.eye(4)
+    T[:3, :3] = _frame_along(a - b)  # the primitive hangs down its -z axis: -z must map onto b - a
+    T[:3, 3] = a
+    return transform(tapered_cylinder(length, (radius, radius), (radius, radius), n_seg=n_seg), T)
+
+
+def torus(major_radius: float, minor_radius: float, n_major: int = 24, n_minor: int = 8) -> Mesh:
+    """Closed ring (torus) around the z axis in the x-y plane: tube ``minor_radius`` at ``major_radius`` from z."""
+    if not 0 < minor_radius < major_radius:
+        raise ValueError("torus: need 0 < minor_radius < major_radius")
+    u = np.linspace(0, 2 * np.pi, n_major, endpoint=False)[:, None]
+    v = np.linspace(0, 2 * np.pi, n_minor, endpoint=False)[None, :]
+    rho = major_radius + minor_radius * np.cos(v)
+    z = np.broadcast_to(minor_radius * np.sin(v), (n_major, n_minor))
+    V = np.stack([rho * np.cos(u), rho * np.sin(u), z], axis=-1).reshape(-1, 3)
+    i = np.arange(n_major)[:, None]
+    j = np.arange(n_minor)[None, :]
+    p00 = i * n_minor + j
+    p10 = ((i + 1) % n_major) * n_minor + j
+    p11 = ((i + 1) % n_major) * n_minor + (j + 1) % n_minor
+    p01 = i * n_minor + (j + 1) % n_minor
+    # (d/du x d/dv) points away from the tube axis: (p00, p10, p11) is counter-clockwise seen from outside.
+    tris = np.concatenate([np.stack([p00, p10, p11], -1).reshape(-1, 3), np.stack([p00, p11, p01], -1).reshape(-1, 3)])
+    return Mesh(V.astype(np.float64), tris.astype(np.int32))
+
+
+def prism(profile: np.ndarray | list[tuple[float, float]], depth: float) -> Mesh:
+    """Convex polygon ``profile`` ``(K, 2)`` in the x-z plane extruded along y over ``[-depth / 2, depth / 2]``.
+
+    Closed; the profile may be given in either winding. Side faces and caps have their own vertices (flat).
+    """
+    p = np.asarray(profile, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 3:
+        raise ValueError("prism: the profile needs at least 3 points")
+    k = len(p)
+    hy = depth / 2
+    c = p.mean(axis=0)
+    verts, tris = [], []
+    for j in range(k):  # one quad per profile edge
+        a, b = p[j], p[(j + 1) % k]
+        n = len(verts)
+        verts.extend([(a[0], -hy, a[1]), (b[0], -hy, b[1]), (b[0], hy, b[1]), (a[0], hy, a[1])])
+        tris.extend([[n, n + 1, n + 2], [n, n + 2, n + 3]])
+    for y in (-hy, hy):  # caps: fans around the centroid
+        n = len(verts)
+        verts.append((c[0], y, c[1]))
+        verts.extend((q[0], y, q[1]) for q in p)
+        tris.extend([n, n + 1 + j, n + 1 + (j + 1) % k] for j in range(k))
+    V = np.asarray(verts, dtype=np.float64)
+    F = np.asarray(tris, dtype=np.int32)
+    return Mesh(V, _outward(V, F, np.array([c[0], 0.0, c[1]])))
+
+
+def _outward(V: np.ndarray, F: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Triangles ``F`` re-wound so that their normals point away from ``centre`` (valid for convex solids)."""
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    flip = np.einsum("ij,ij->i", n, V[F].mean(axis=1) - centre) < 0
+    F = F.copy()
+    F[flip] = F[flip][:, [0, 2, 1]]
+    return F
+
+
 def loft(rings: list[tuple[float, float, float]] | np.ndarray, n_seg: int = 10, x_offsets: np.ndarray | None = None
          ) -> Mesh:
     """Closed tube through elliptic rings ``(z, rx, ry)`` (ordered top to bottom), with flat caps.
@@ -132,6 +224,15 @@ def transform(mesh: Mesh, T: np.ndarray) -> Mesh:
     """``mesh`` moved by the 4 x 4 rigid transform ``T``."""
     T = np.asarray(T, dtype=np.float64)
     return Mesh(mesh.vertices @ T[:3, :3].T + T[:3, 3], mesh.triangles)
+
+
+def pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
+    """4 x 4 rigid transform: rotation ``yaw`` (radians) about z, then translation ``(x, y, z)`` (metres)."""
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = [x, y, z]
+    return T
 
 
 def merge(meshes: list[Mesh]) -> tuple[Mesh, np.ndarray]:

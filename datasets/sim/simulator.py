@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import csv
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
 from runtime.calib import RigCalib, default_jackal_rig
-from runtime.transforms import make_se3, rot_to_quat, rot_z
+from runtime.transforms import make_se3, rot_to_quat, rot_x, rot_y, rot_z
 
-from datasets.sample import CameraFrame, Sample
+from datasets.sample import Boxes3D, CameraFrame, Sample
 
 from .camera import CameraRender, Lighting, NoiseBank, draw_lighting, pixel_rays, render_rig
 from .config import SimConfig
@@ -26,6 +26,7 @@ from .lidar import LidarScan, beam_directions, simulate_lidar
 from .materials import MaterialTable
 from .motion import Crowd, RobotDriver
 from .pedestrians import PersonModel, PersonSpec, draw_person_spec
+from .randomise import SensorDraw, draw_sensor, fov_mask, kitti_draw, nominal_draw
 from .raycast import FrameWorld, PersonGeometry
 from .scene import StaticScene, build_static_scene
 
@@ -97,17 +98,30 @@ class SequenceSimulator:
         hard_negative: force an empty scene (True), a crowd (False) or draw from ``crowd.hard_negative_ratio``
             (None; that draw comes first in the people stream, so None and False give different crowds for the
             same seed -- :mod:`datasets.sim.generate` always passes it explicitly).
+        randomise: domain randomisation (``cfg.randomisation``, :mod:`datasets.sim.randomise`): the sequence's
+            LiDAR model, height, tilt, dropouts, mixed pixels, intensity gain or the KITTI-AGV geometry, and the
+            outdoor scene mix, all drawn from a seventh random stream (the other six are unchanged).
+        kitti_geometry: the KITTI-AGV geometry alone (:func:`datasets.sim.randomise.kitti_draw`), with the
+            outdoor scene mix.
     """
 
     def __init__(self, cfg: SimConfig, seed: int, frames: int, camera_stride: int = 1, name: str | None = None,
-                 hard_negative: bool | None = None) -> None:
+                 hard_negative: bool | None = None, randomise: bool = False, kitti_geometry: bool = False) -> None:
         self.cfg, self.seed, self.frames, self.camera_stride = cfg, int(seed), int(frames), int(camera_stride)
         self.name = name or f"sim_{seed:07d}"
         ss = np.random.SeedSequence([int(seed), 7919])
-        r_scene, r_people, r_motion, r_lidar, r_cam, r_mocap = (np.random.default_rng(s) for s in ss.spawn(6))
+        r_scene, r_people, r_motion, r_lidar, r_cam, r_mocap, r_dr = (np.random.default_rng(s) for s in ss.spawn(7))
         self.rng_lidar, self.rng_cam, self.rng_mocap = r_lidar, r_cam, r_mocap
         self.rig = make_rig(cfg)
-        self.static: StaticScene = build_static_scene(cfg, r_scene)
+        randomise = bool(randomise and cfg.randomisation.enabled)
+        if kitti_geometry:
+            self.sensor: SensorDraw = kitti_draw(cfg, r_dr)
+        else:
+            self.sensor = draw_sensor(cfg, r_dr) if randomise else nominal_draw(cfg)
+        scene_cfg = cfg
+        if (randomise or kitti_geometry) and r_dr.random() < cfg.randomisation.outdoor_prob:
+            scene_cfg = replace(cfg, room=replace(cfg.room, outdoor_prob=1.0))
+        self.static: StaticScene = build_static_scene(scene_cfg, r_scene)
         self.table = MaterialTable(self.static.materials)
         self.lighting: Lighting = draw_lighting(cfg.camera, self.static.ceiling, r_scene)
         nav = self.static.nav
@@ -128,7 +142,7 @@ class SequenceSimulator:
         self.table.refresh()
         self.crowd = Crowd(cfg.crowd, cfg.pedestrians, nav, self.comp_people, r_motion, start, heading, mobile, speed)
         self.heights = np.array([p.spec.height for p in self.people])
-        self.dirs_lidar = beam_directions(cfg.lidar)
+        self.dirs_lidar = beam_directions(self.sensor.lidar)
         self.rays_cam = [pixel_rays(c) for c in self.rig.cameras]
         self._mocap = _MocapBuffer()
         self._noise: NoiseBank | None = None
@@ -187,8 +201,15 @@ class SequenceSimulator:
 
     # ------------------------------------------------------------------ state
     def T_world_from_lidar(self) -> np.ndarray:
+        """The robot's reference LiDAR frame (level, ``lidar.height`` above the floor): what samples are in."""
         s = self.robot.state
         return make_se3(rot_z(s.yaw), np.array([s.pos[0], s.pos[1], self.cfg.lidar.height]))
+
+    def T_world_from_sensor(self) -> np.ndarray:
+        """The simulated LiDAR itself: the reference frame at the drawn height, pitched and rolled."""
+        s, d = self.robot.state, self.sensor
+        R = rot_z(s.yaw) @ rot_y(d.pitch) @ rot_x(d.roll)
+        return make_se3(R, np.array([s.pos[0], s.pos[1], d.height]))
 
     def _record_mocap(self, t: float) -> None:
         st = self.crowd.state
@@ -240,10 +261,20 @@ class SequenceSimulator:
         world = FrameWorld(self.static.mesh.vertices, self.static.mesh.triangles, self.static.tri_material, geoms,
                            self.table.glass)
         T = self.T_world_from_lidar()
-        scan = simulate_lidar(world, T, self.dirs_lidar, self.table, cfg.lidar, cfg.materials.glass_transmit_prob,
-                              self.rng_lidar)
-        boxes, keep = label_3d(people, T, scan.instance, cfg.labels, world, self.dirs_lidar, cfg.lidar.columns,
+        T_sensor = self.T_world_from_sensor()
+        d = self.sensor
+        scan = simulate_lidar(world, T_sensor, self.dirs_lidar, self.table, d.lidar,
+                              cfg.materials.glass_transmit_prob, self.rng_lidar, draw=d)
+        if d.kitti:
+            scan = _crop_scan(scan, fov_mask(scan.clean, d.crop_azimuth, d.crop_hfov, d.crop_vfov))
+        boxes, keep = label_3d(people, T_sensor, scan.instance, cfg.labels, world, self.dirs_lidar, d.lidar.columns,
                                scan.first_hit_instance)
+        if d.kitti:  # KITTI labels only what its camera sees: centres inside the crop's horizontal window
+            inside = fov_mask(boxes.boxes[:, :3] * np.array([1.0, 1.0, 0.0]), d.crop_azimuth, d.crop_hfov,
+                              (-np.pi / 2, np.pi / 2))
+            boxes, keep = boxes.select(inside), keep[inside]
+        if d.dz or d.pitch or d.roll:
+            scan, boxes = _to_reference(scan, boxes, d.dz)
         cams: list[CameraFrame] = []
         renders = None
         if self.camera_stride > 0 and f % self.camera_stride == 0:
@@ -255,7 +286,8 @@ class SequenceSimulator:
         sample = Sample(sequence=self.name, frame_id=f"{f:06d}", timestamp=float(t), points=scan.points, boxes=boxes,
                         cameras=cams, calib=self.rig, T_world_from_lidar=T,
                         meta={"source": "sim", "seed": self.seed, "scene": self.static.kind,
-                              "hard_negative": self.hard_negative, "people": len(self.people)})
+                              "hard_negative": self.hard_negative, "people": len(self.people),
+                              "sensor": d.describe()})
         truth = SimTruth(lidar=scan, people=people, label_person=keep, boxes_world=boxes3d_world(people, cfg.labels),
                          renders=renders)
         return SimFrame(sample=sample, truth=truth)
@@ -305,6 +337,24 @@ class SequenceSimulator:
             for r in rows:
                 w.writerow([f"{r[0]:.4f}", r[1]] + [f"{v:.5f}" for v in r[2:5]] + [f"{v:.6f}" for v in r[5:]])
         return len(rows)
+
+
+def _crop_scan(scan: LidarScan, mask: np.ndarray) -> LidarScan:
+    """The returns of ``scan`` where ``mask`` ``(N,)`` (``first_hit_instance``, per ray, is kept whole)."""
+    return LidarScan(points=scan.points[mask], clean=scan.clean[mask], instance=scan.instance[mask],
+                     ray_index=scan.ray_index[mask], first_hit_instance=scan.first_hit_instance)
+
+
+def _to_reference(scan: LidarScan, boxes: Boxes3D, dz: float) -> tuple[LidarScan, Boxes3D]:
+    """Sensor frame -> the robot's reference LiDAR frame: ``+dz`` in z for the points and the box centres (the
+    tilt stays in; :mod:`datasets.sim.randomise`)."""
+    pts = scan.points.copy()
+    pts[:, 2] += np.float32(dz)
+    clean = scan.clean + np.array([0.0, 0.0, dz])
+    b = boxes.boxes.copy()
+    b[:, 2] += dz
+    return (LidarScan(points=pts, clean=clean, instance=scan.instance, ray_index=scan.ray_index,
+                      first_hit_instance=scan.first_hit_instance), replace(boxes, boxes=b))
 
 
 def _rotvec(v: np.ndarray) -> np.ndarray:
