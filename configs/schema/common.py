@@ -35,6 +35,9 @@ class Split(_StrEnum):
     train = "train"
     val = "val"
     test = "test"
+    #: the simulator's KITTI-AGV-geometry test split (``generation.splits.test_kitti``, docs/sim.md); for robot
+    #: data, a ``<root>/test_kitti`` folder
+    test_kitti = "test_kitti"
 
 
 class DatasetKind(_StrEnum):
