@@ -19,8 +19,8 @@ defaults:
   - _self_
 
 trainer:
-  steps: 3100
-  eval_every: 3100
+  steps: 3000
+  eval_every: 1500
   ckpt_every: 500
   log_every: 50
   num_workers: 1

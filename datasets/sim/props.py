@@ -3,7 +3,7 @@
 Every builder returns a :class:`Prop` in its **own frame** (metres): the ground it stands on at ``z = 0``, its
 footprint centred on the origin, ``+x`` along its length (a bicycle's or a car's heading). A prop is a list of
 closed, outward-wound :class:`Part` meshes, each with a material *key* (``"pole"``, ``"bark"``, ``"car_paint"``
-...) that :mod:`datasets.sim.scene` maps to a :class:`~datasets.sim.materials.Material`. ``half_extent`` is the
+...) that :mod:`datasets.sim.scene_builder` maps to a :class:`~datasets.sim.materials.Material`. ``half_extent`` is the
 part of the footprint that blocks walkers (a tree's trunk, not its canopy). Sizes are arguments (the scene draws
 them from :class:`~datasets.sim.config.FurnitureConfig` / :class:`~datasets.sim.config.OutdoorConfig`); the
 ``rng`` only draws shape details (number of hooks, coats, variants, blob bumps).
