@@ -10,6 +10,10 @@ many Andrew's monotone chain). All of it is array code over the pairs. The matri
 ...) first discard the pairs that cannot overlap (bounding circles, then the exact separating-axis test) and run
 the core on the rest in chunks. Slabs are grown by ``1e-13`` m so that no vertex is lost to rounding (identical
 boxes, shared edges, quarter-turned boxes with l and w swapped); areas are exact to ~1e-13 relative.
+
+Below ``_CHAIN_FROM`` pairs (the tracker's calls) :func:`pair_overlap` runs the same arithmetic in fewer numpy calls
+(:func:`_few_pair_areas`; at these sizes a call's fixed cost is the time): the results are the general path's
+(:func:`_pair_areas`) bit for bit.
 """
 from __future__ import annotations
 
@@ -56,19 +60,24 @@ def _cross(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray) -> np
 def _polygon_area(px: np.ndarray, py: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Area ``(P,)`` of the convex polygons whose vertices (any order, duplicates allowed) are the valid points of
     ``px, py (P, K)``: sorted by angle about their mean (an interior point), then the shoelace formula."""
-    P, K = px.shape
+    return _polygon_area_xy(np.stack([px, py]), valid)
+
+
+def _polygon_area_xy(p: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """:func:`_polygon_area` of the points ``p (2, P, K)`` (x and y stacked, C-contiguous) and ``valid (P, K)``:
+    both coordinates go through each numpy call together (the same per-element arithmetic and per-row sums)."""
+    _, P, K = p.shape
     n = valid.sum(axis=1)
-    cnt = np.maximum(n, 1)
-    dx = px - ((px * valid).sum(axis=1) / cnt)[:, None]
-    dy = py - ((py * valid).sum(axis=1) / cnt)[:, None]
+    d = p - ((p * valid).sum(axis=2) / np.maximum(n, 1))[:, :, None]  # about the mean of the valid points
     base = np.arange(0, P * K, K)
-    flat = (np.argsort(np.where(valid, np.arctan2(dy, dx), np.inf), axis=1) + base[:, None]).ravel()
-    sx, sy = dx.ravel()[flat].reshape(P, K), dy.ravel()[flat].reshape(P, K)
+    flat = (np.argsort(np.where(valid, np.arctan2(d[1], d[0]), np.inf), axis=1) + base[:, None]).ravel()
+    d = d.reshape(2, P * K)
+    s = d[:, flat].reshape(2, P, K)  # by angle
     last = np.maximum(n - 1, 0)
-    inner = np.where(np.arange(K - 1)[None, :] < last[:, None], _cross(sx[:, :-1], sy[:, :-1], sx[:, 1:], sy[:, 1:]),
-                     0.0).sum(axis=1)
-    lx, ly = sx.ravel()[base + last], sy.ravel()[base + last]
-    closing = _cross(lx, ly, sx[:, 0], sy[:, 0])
+    inner = np.where(np.arange(K - 1)[None, :] < last[:, None],
+                     _cross(s[0, :, :-1], s[1, :, :-1], s[0, :, 1:], s[1, :, 1:]), 0.0).sum(axis=1)
+    lxy = d[:, flat[base + last]]
+    closing = _cross(lxy[0], lxy[1], s[0, :, 0], s[1, :, 0])
     return np.where(n >= 3, 0.5 * np.abs(inner + closing), 0.0)
 
 
@@ -253,6 +262,114 @@ def _pair_areas(a: np.ndarray, b: np.ndarray, overlap: np.ndarray | None, hull: 
     return inter, (_hull_areas(ra, rb) if hull else None)
 
 
+# ------------------------------------------------------------------------------------------------- few pairs
+# The tracker's case (a few to a few hundred pairs a call), where numpy's per-call cost is the time: the arithmetic
+# of _pair_areas element for element (the same areas, bit for bit: tests/test_tracker_fastpath.py) in fewer and
+# cheaper calls. The arrays are component-major, (component, point, pair): every call works on whole contiguous
+# blocks (x and y, or a pair's two rectangles, together), and the hull vertices come from the angular gaps without
+# sorting the angles.
+_SX8, _SY8 = np.tile(_SX, 2)[:, None], np.tile(_SY, 2)[:, None]  # (8, 1): a's four corners, then b's
+_EX8, _EY8 = np.tile(_EX, 2)[:, None], np.tile(_EY, 2)[:, None]
+_OTHERS = np.array([[j for j in range(8) if j != i] for i in range(8)])  # (8, 7): the other hull points
+
+
+def _corners_edges_soa(own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corners and edge vectors ``(2 coordinates, 8, P)`` (point 4 r + k: corner / edge k of rectangle r) from the
+    frames ``own (6, 8, P)`` (:func:`_rect_params` components of each point's rectangle): the arithmetic of
+    :func:`_corners` and of :func:`_clipped_edges`' edges (corner k + edge k = corner k + 1)."""
+    cx, cy, c, s, hl, hw = own
+    ax, ay = hl * _SX8, hw * _SY8
+    el, ew = _EX8 * (2 * hl), _EY8 * (2 * hw)
+    xy, exy = np.empty((2,) + cx.shape), np.empty((2,) + cx.shape)
+    np.subtract(cx + ax * c, ay * s, out=xy[0])
+    np.add(cy + ax * s, ay * c, out=xy[1])
+    np.subtract(el * c, ew * s, out=exy[0])
+    np.add(el * s, ew * c, out=exy[1])
+    return xy, exy
+
+
+def _clipped_edges_soa(xy: np.ndarray, exy: np.ndarray, clip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_clipped_edges` of both rectangles of each pair: the edges ``xy + t exy`` ``(2, 8, P)`` clipped to
+    the other rectangle, whose frame is ``clip (6, 8, P)`` (per edge).
+
+    Returns the points ``(2, P, 16)`` (x, y; per pair a's pieces in b, then b's in a, each entries then exits) and
+    their validity ``(P, 16)``: the intersection polygons' vertices in :func:`_pair_areas`' order."""
+    P = xy.shape[-1]
+    (x0, y0), (ex, ey) = xy, exy
+    cx, cy, c, s, hl, hw = clip
+    rx, ry = x0 - cx, y0 - cy
+    s0u, s0v = rx * c + ry * s, ry * c - rx * s  # start and direction along the clip rectangle's axes u, n
+    du, dv = ex * c + ey * s, ey * c - ex * s
+    hu, hv = hl + _TOL, hw + _TOL
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        iu, iv = 1.0 / du, 1.0 / dv
+        tau, tbu = (-hu - s0u) * iu, (hu - s0u) * iu
+        tav, tbv = (-hv - s0v) * iv, (hv - s0v) * iv
+    lo = np.fmax(np.maximum(np.fmin(tau, tbu), np.fmin(tav, tbv)), 0.0)
+    hi = np.fmin(np.minimum(np.fmax(tau, tbu), np.fmax(tav, tbv)), 1.0)
+    ok = lo <= hi
+    lo, hi = np.where(ok, lo, 0.0), np.where(ok, hi, 0.0)  # keep the unused points finite
+    pts = np.empty((2, 2) + x0.shape)  # (x / y, entry / exit, edge, pair)
+    np.add(x0, lo * ex, out=pts[0, 0])
+    np.add(x0, hi * ex, out=pts[0, 1])
+    np.add(y0, lo * ey, out=pts[1, 0])
+    np.add(y0, hi * ey, out=pts[1, 1])
+    # Pulled onto the true rectangle, as _clipped_edges does.
+    dx, dy = pts[0] - cx, pts[1] - cy
+    u = np.minimum(np.maximum(dx * c + dy * s, -hl), hl)  # np.clip's values, in cheaper calls
+    v = np.minimum(np.maximum(dy * c - dx * s, -hw), hw)
+    np.subtract(cx + u * c, v * s, out=pts[0])
+    np.add(cy + u * s, v * c, out=pts[1])
+    pts = pts.reshape(2, 2, 2, 4, P).transpose(0, 4, 2, 1, 3).reshape(2, P, 16)
+    ok = ok.reshape(2, 4, P).transpose(2, 0, 1)  # (pair, rectangle, edge)
+    return pts, np.concatenate([ok, ok], axis=2).reshape(P, 16)
+
+
+def _hull_vertices_soa(xy: np.ndarray) -> np.ndarray | None:
+    """Convex-hull vertices ``(P, 8)`` of the eight corners ``xy (2, 8, P)`` of each pair: exactly
+    :func:`_hull_points`' angular-gap rule (a point is a vertex when the directions to the other seven leave a gap
+    wider than pi), decided from the same ``arctan2`` values without sorting them. None when two corners of a
+    pair are within ``_TOL`` (the general rule then merges them)."""
+    v = xy[:, _OTHERS.T] - xy[:, None]  # (2, 7 to, 8 from, P)
+    near = np.abs(v) <= _TOL
+    if (near[0] & near[1]).any():
+        return None
+    ang = np.arctan2(v[1], v[0])  # (7, 8, P) in [-pi, pi]
+    # The largest gap between the sorted angles is the wrap-around one, (min + 2 pi) - max, or the only one that
+    # can exceed pi inside [-pi, pi]: from the largest angle <= 0 to the smallest > 0 (NaN: there is none). Min
+    # and max are exact, so their order of evaluation does not matter.
+    wrap = ang.min(axis=0) + 2 * np.pi - ang.max(axis=0)
+    below = np.fmax.reduce(np.where(ang <= 0.0, ang, np.nan), axis=0)
+    above = np.fmin.reduce(np.where(ang > 0.0, ang, np.nan), axis=0)
+    return np.ascontiguousarray(((wrap > np.pi) | (above - below > np.pi)).T)
+
+
+def _few_pair_areas(a: np.ndarray, b: np.ndarray, overlap: np.ndarray | None, hull: bool
+                    ) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """:func:`_pair_areas` of fewer than ``_CHAIN_FROM`` pairs (``a``, ``b (P, 7)``): the same values in fewer
+    numpy calls; None where it does not apply (non-finite input; for the hull, two corners within ``_TOL``)."""
+    P = len(a)
+    if not np.isfinite(a.sum() + b.sum()):
+        return None
+    r = _rect_params(np.concatenate([a, b]))
+    r[P:, :2] -= r[:P, :2]  # relative to a's centre, as _pair_areas
+    r[:P, :2] = 0.0
+    frames = r.T.reshape(6, 2, 1, P)  # (component, rectangle, 1, pair)
+    xy, exy = _corners_edges_soa(np.repeat(frames, 4, axis=2).reshape(6, 8, P))
+    hull_area = None
+    if hull:
+        vertices = _hull_vertices_soa(xy)
+        if vertices is None:
+            return None
+        hull_area = _polygon_area_xy(np.ascontiguousarray(xy.transpose(0, 2, 1)), vertices)
+    if overlap is not None and not overlap.any():
+        return np.zeros(P), hull_area
+    # Every pair is clipped (cheaper than selecting the overlapping ones); the others' areas are then 0.
+    pts, valid = _clipped_edges_soa(xy, exy, np.repeat(frames[:, ::-1], 4, axis=2).reshape(6, 8, P))
+    inter = _polygon_area_xy(pts, valid)
+    return (inter if overlap is None else np.where(overlap, inter, 0.0)), hull_area
+
+
 def pair_overlap(kind: str, a: np.ndarray, b: np.ndarray, overlap: np.ndarray | None = None) -> np.ndarray:
     """Overlap ``(P,)`` of aligned pairs ``a[k]``, ``b[k]`` (``(P, 7)`` each): ``kind`` one of :data:`KINDS`.
 
@@ -265,7 +382,11 @@ def pair_overlap(kind: str, a: np.ndarray, b: np.ndarray, overlap: np.ndarray | 
     if len(a) != len(b):
         raise ValueError(f"pair_overlap: {len(a)} and {len(b)} boxes: expected aligned pairs")
     P = len(a)
-    giou, is_3d = kind.startswith("giou"), kind.endswith("_3d")
+    giou = kind.startswith("giou")
+    if 0 < P < _CHAIN_FROM:
+        areas = _few_pair_areas(a, b, overlap, giou)
+        if areas is not None:
+            return _overlap_from_areas(kind, a, b, *areas)
     inter, hull = np.zeros(P), np.zeros(P) if giou else None
     for s in range(0, P, _CHUNK):
         sl = slice(s, s + _CHUNK)
@@ -273,20 +394,32 @@ def pair_overlap(kind: str, a: np.ndarray, b: np.ndarray, overlap: np.ndarray | 
         inter[sl] = i_
         if giou:
             hull[sl] = h_
-    area_a, area_b = a[:, 3] * a[:, 4], b[:, 3] * b[:, 4]
+    return _overlap_from_areas(kind, a, b, inter, hull)
+
+
+def _overlap_from_areas(kind: str, a: np.ndarray, b: np.ndarray, inter: np.ndarray, hull: np.ndarray | None
+                        ) -> np.ndarray:
+    """:func:`pair_overlap` of the pairs ``a``, ``b (P, 7)`` from their BEV intersection areas ``inter (P,)`` and
+    (GIoU kinds) convex-hull areas ``hull (P,)`` (m^2): heights, volumes, union, IoU / GIoU."""
+    giou, is_3d = kind.startswith("giou"), kind.endswith("_3d")
+    P = len(a)
+    ab = np.concatenate([a, b]).T  # (7, 2 P): each quantity of both boxes in one call
+    vol = ab[3] * ab[4]
     if is_3d:
-        ta, ba = a[:, 2] + a[:, 5] / 2, a[:, 2] - a[:, 5] / 2
-        tb, bb = b[:, 2] + b[:, 5] / 2, b[:, 2] - b[:, 5] / 2
+        half_h = ab[5] / 2
+        top, bottom = ab[2] + half_h, ab[2] - half_h
+        ta, ba, tb, bb = top[:P], bottom[:P], top[P:], bottom[P:]
         inter = inter * np.maximum(np.minimum(ta, tb) - np.maximum(ba, bb), 0.0)
-        vol_a, vol_b = area_a * a[:, 5], area_b * b[:, 5]
-    else:
-        vol_a, vol_b = area_a, area_b
+        vol = vol * ab[5]
+    vol_a, vol_b = vol[:P], vol[P:]
     union = vol_a + vol_b - inter
     iou = inter / np.maximum(union, _EPS)
+    # Clipped to the value range: np.clip's values (inter is never -0.0, so no bound is met by a zero of the other
+    # sign) in two cheap calls instead of its slower scalar-bound path.
     if not giou:
-        return np.clip(iou, 0.0, 1.0)
+        return np.minimum(np.maximum(iou, 0.0), 1.0)
     enclose = hull * (np.maximum(ta, tb) - np.minimum(ba, bb)) if is_3d else hull
-    return np.clip(iou - (enclose - union) / np.maximum(enclose, _EPS), -1.0, 1.0)
+    return np.minimum(np.maximum(iou - (enclose - union) / np.maximum(enclose, _EPS), -1.0), 1.0)
 
 
 def _bev_separated_pairs(a: np.ndarray, b: np.ndarray, tol: float = 1e-6) -> np.ndarray:

@@ -80,6 +80,9 @@ TRACK_DTYPE = np.dtype([
     ("time_since_update", np.int64),
 ])
 
+_NO_DETECTIONS = np.zeros(0, dtype=np.int64)
+
+
 class Tracker:
     """AB3DMOT multi-object tracker over timestamped sweeps (see the module docstring).
 
@@ -110,6 +113,7 @@ class Tracker:
     def reset(self) -> None:
         """Forget every track and the time; ids restart at ``first_id``."""
         self._classes: dict[str, ClassTracks] = {}
+        self._reset_gap_s = min(p.reset_gap_s for p in self.params.values())  # s, the shortest of the classes
         self._next_id = self.first_id
         self.frame_count = 0
         self._t_start: float | None = None  # time of the first sweep since the start or the last gap reset
@@ -144,19 +148,13 @@ class Tracker:
         t = float(timestamp)
         if not math.isfinite(t):
             raise ValueError(f"timestamp={timestamp!r}: must be finite (seconds)")
-        b = as_boxes(boxes)
-        s = np.asarray(scores, dtype=np.float64).reshape(-1)
-        if len(s) != len(b):
-            raise ValueError(f"scores: expected {len(b)} values, got {len(s)}")
-        cls_arr = None if classes is None else np.asarray(classes, dtype=str).reshape(-1)
-        if cls_arr is not None and len(cls_arr) != len(b):
-            raise ValueError(f"classes: expected {len(b)} values, got {len(cls_arr)}")
+        b, s, cls_arr = self._inputs(boxes, scores, classes)
         if self.last_timestamp is not None and t < self.last_timestamp:
             self._warn.log("timestamp_backwards", "tracker: timestamp %.6f s is before the previous one (%.6f s): "
                            "sweep ignored, tracks kept", t, self.last_timestamp)
             return self._last_output.copy()
         dt = 0.0 if self.last_timestamp is None else t - self.last_timestamp
-        gap = min(p.reset_gap_s for p in self.params.values())
+        gap = self._reset_gap_s
         if gap > 0 and dt > gap and self._classes:
             self._warn.log("gap_reset", "tracker: %.3g s since the previous sweep (more than reset_gap_s = %g s): "
                            "every track dropped, ids continue; as after a start, the next n_init sweeps report "
@@ -169,12 +167,13 @@ class Tracker:
         if self._t_start is None:
             self._t_start = t
 
-        finite = np.isfinite(b).all(axis=1) & np.isfinite(s)
-        if not finite.all():
-            self._warn.log("nonfinite", "tracker: %d detection(s) with non-finite values dropped",
-                           int((~finite).sum()))
-            b, s = b[finite], s[finite]
-            cls_arr = None if cls_arr is None else cls_arr[finite]
+        if len(b) and not math.isfinite(float(b.sum()) + float(s.sum())):  # one check for the usual all-finite case
+            finite = np.isfinite(b).all(axis=1) & np.isfinite(s)
+            if not finite.all():
+                self._warn.log("nonfinite", "tracker: %d detection(s) with non-finite values dropped",
+                               int((~finite).sum()))
+                b, s = b[finite], s[finite]
+                cls_arr = None if cls_arr is None else cls_arr[finite]
 
         # Group detections by class; every existing class group steps (predicts, ages) even without detections.
         groups: dict[str, np.ndarray | None] = {}  # class -> detection indices (None: all of them)
@@ -198,18 +197,19 @@ class Tracker:
                 self._classes[name] = ClassTracks(params, self.noise.get(name, self.noise.get(ANY_CLASS)))
 
         outputs = []
-        empty = np.zeros(0, dtype=np.int64)
-        for name in sorted(self._classes):
+        names = self._classes if len(self._classes) == 1 else sorted(self._classes)
+        for name in names:
             ct = self._classes[name]
-            idx = groups.get(name, empty)
+            idx = groups.get(name, _NO_DETECTIONS)
             cb, cs = (b, s) if idx is None else (b[idx], s[idx])
             self._next_id = ct.step(cb, cs, dt, t, self._next_id)
-            mask = ct.report_mask(self.frame_count, t - self._t_start)
-            if include_lost:
-                mask |= ct.lost_mask()
-            if mask.any():
-                outputs.append(self._records(name, ct, mask))
-            ct.remove_dead(t)
+            if len(ct):
+                mask = ct.report_mask(self.frame_count, t - self._t_start)
+                if include_lost:
+                    mask |= ct.lost_mask()
+                if mask.any():
+                    outputs.append(self._records(name, ct, mask))
+                ct.remove_dead(t)
         if not outputs:
             out = np.zeros(0, TRACK_DTYPE)
         else:
@@ -218,6 +218,26 @@ class Tracker:
                 out = out[np.argsort(out["id"], kind="stable")]
         self._last_output = out
         return out.copy() if len(out) else out
+
+    @staticmethod
+    def _inputs(boxes: np.ndarray, scores: np.ndarray, classes: Sequence[str] | np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The step's inputs checked: boxes ``(N, 7)`` and scores ``(N,)`` as float64, classes ``(N,)`` str or
+        None."""
+        if isinstance(boxes, np.ndarray) and boxes.dtype == np.float64 and boxes.ndim == 2 and boxes.shape[1] == 7:
+            b = boxes  # already the tracker's form (the usual case): as_boxes would return it unchanged
+        else:
+            b = as_boxes(boxes)
+        if isinstance(scores, np.ndarray) and scores.dtype == np.float64 and scores.ndim == 1:
+            s = scores
+        else:
+            s = np.asarray(scores, dtype=np.float64).reshape(-1)
+        if len(s) != len(b):
+            raise ValueError(f"scores: expected {len(b)} values, got {len(s)}")
+        cls_arr = None if classes is None else np.asarray(classes, dtype=str).reshape(-1)
+        if cls_arr is not None and len(cls_arr) != len(b):
+            raise ValueError(f"classes: expected {len(b)} values, got {len(cls_arr)}")
+        return b, s, cls_arr
 
     def lost_tracks(self) -> np.ndarray:
         """The tracks now in the lost pool (:data:`TRACK_DTYPE`, predicted boxes, sorted by id)."""

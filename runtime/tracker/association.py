@@ -39,41 +39,40 @@ def similarity(metric: str, dets: np.ndarray, trks: np.ndarray, gate: float | No
         raise ValueError(f"metric {metric!r} needs the tracks' covariances: use mahalanobis()")
     if N == 0 or T == 0:
         return np.zeros((N, T))
-    ra = 0.5 * np.hypot(dets[:, 3], dets[:, 4])
-    rb = 0.5 * np.hypot(trks[:, 3], trks[:, 4])
+    both = np.concatenate([dets, trks])  # per-box quantities of detections and tracks in one go
+    r = 0.5 * np.hypot(both[:, 3], both[:, 4])  # bounding-circle radius (m)
     dx = dets[:, None, 0] - trks[None, :, 0]
     dy = dets[:, None, 1] - trks[None, :, 1]
     dist2 = dx * dx + dy * dy
-    overlap = dist2 <= (ra[:, None] + rb[None, :]) ** 2 * (1 + 1e-9) + 1e-12  # bounding circles meet
+    overlap = dist2 <= (r[:N, None] + r[None, N:]) ** 2 * (1 + 1e-9) + 1e-12  # bounding circles meet
     is_3d = metric.endswith("_3d")
+    if is_3d:
+        half_h = both[:, 5] / 2
+        top, bottom = both[:, 2] + half_h, both[:, 2] - half_h
     if metric.startswith("iou"):
         out = np.zeros((N, T))
         if is_3d:  # vertically disjoint pairs have no intersection either
-            top = np.minimum(dets[:, None, 2] + dets[:, None, 5] / 2, trks[None, :, 2] + trks[None, :, 5] / 2)
-            bot = np.maximum(dets[:, None, 2] - dets[:, None, 5] / 2, trks[None, :, 2] - trks[None, :, 5] / 2)
-            overlap &= top > bot
+            overlap &= np.minimum(top[:N, None], top[None, N:]) > np.maximum(bottom[:N, None], bottom[None, N:])
         i, j = np.nonzero(overlap)
         if len(i):
             out[i, j] = pair_overlap(_KIND[metric], dets[i], trks[j])
         return out
-    compute = np.ones((N, T), bool)
-    if gate is not None:
-        # Disjoint rectangles: GIoU = U / C - 1 with U = |A| + |B| and C >= enclosing-area lower bound x height:
-        # the hull holds both rectangles and the hull of their inscribed discs (trapezoid + two half discs).
-        sa, sb = dets[:, 3] * dets[:, 4], trks[:, 3] * trks[:, 4]
-        ia = 0.5 * np.minimum(dets[:, 3], dets[:, 4])
-        ib = 0.5 * np.minimum(trks[:, 3], trks[:, 4])
-        hull_lb = np.maximum(sa[:, None] + sb[None, :],
-                             np.sqrt(dist2) * (ia[:, None] + ib[None, :])
-                             + 0.5 * np.pi * (ia[:, None] ** 2 + ib[None, :] ** 2))
-        union = sa[:, None] + sb[None, :]
-        if is_3d:
-            ha, hb = dets[:, 5], trks[:, 5]
-            union = sa[:, None] * ha[:, None] + sb[None, :] * hb[None, :]
-            height = (np.maximum(dets[:, None, 2] + ha[:, None] / 2, trks[None, :, 2] + hb[None, :] / 2)
-                      - np.minimum(dets[:, None, 2] - ha[:, None] / 2, trks[None, :, 2] - hb[None, :] / 2))
-            hull_lb = hull_lb * height
-        compute = overlap | (union / hull_lb - 1.0 >= gate - 1e-9)
+    if gate is None:  # every pair
+        i, j = np.divmod(np.arange(N * T), T)
+        return pair_overlap(_KIND[metric], dets[i], trks[j], overlap.ravel()).reshape(N, T)
+    # Disjoint rectangles: GIoU = U / C - 1 with U = |A| + |B| and C >= enclosing-area lower bound x height: the
+    # hull holds both rectangles and the hull of their inscribed discs (trapezoid + two half discs).
+    area = both[:, 3] * both[:, 4]
+    ri = 0.5 * np.minimum(both[:, 3], both[:, 4])  # inscribed-disc radius (m)
+    sa, sb, ia, ib = area[:N, None], area[None, N:], ri[:N, None], ri[None, N:]
+    hull_lb = np.maximum(sa + sb, np.sqrt(dist2) * (ia + ib) + 0.5 * np.pi * (ia ** 2 + ib ** 2))
+    if is_3d:
+        vol = area * both[:, 5]
+        union = vol[:N, None] + vol[None, N:]
+        hull_lb = hull_lb * (np.maximum(top[:N, None], top[None, N:]) - np.minimum(bottom[:N, None], bottom[None, N:]))
+    else:
+        union = sa + sb
+    compute = overlap | (union / hull_lb - 1.0 >= gate - 1e-9)
     out = np.full((N, T), -np.inf)
     i, j = np.nonzero(compute)
     if len(i):
@@ -97,20 +96,7 @@ def match(sim: np.ndarray, threshold: float, matcher: str) -> np.ndarray:
         ok = sim[r, c] >= threshold
         return np.stack([r[ok], c[ok]], axis=1).astype(np.int64)
     if matcher == "greedy":
-        flat = np.flatnonzero(sim.ravel() >= threshold)
-        if len(flat) == 0:
-            return np.zeros((0, 2), dtype=np.int64)
-        flat = flat[np.argsort(-sim.ravel()[flat], kind="stable")]
-        rows, cols = np.divmod(flat, t)
-        if len(flat) == 1 or (len(np.unique(rows)) == len(rows) and len(np.unique(cols)) == len(cols)):
-            return np.stack([rows, cols], axis=1).astype(np.int64)  # no conflicts: every candidate is a match
-        used_r, used_c, out = set(), set(), []
-        for r, c in zip(rows.tolist(), cols.tolist()):
-            if r not in used_r and c not in used_c:
-                used_r.add(r)
-                used_c.add(c)
-                out.append((r, c))
-        return np.array(out, dtype=np.int64).reshape(-1, 2)
+        return _greedy(sim, threshold)
     raise ValueError(f"unknown matcher {matcher!r}")
 
 
@@ -131,6 +117,31 @@ def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray, yaw_index: int
     return np.sqrt(np.maximum(d2, 0.0))
 
 
+def _greedy(sim: np.ndarray, threshold: float, high: np.ndarray | None = None) -> np.ndarray:
+    """Greedy matching of :func:`match` (``high`` None) or :func:`match_two_stage` (``high (N,)``: the rows
+    matched first) -> ``(K, 2)`` pairs in the order taken.
+
+    One sorted list of the pairs >= ``threshold`` (descending, ties by row-major index) serves both stages: the
+    sub-matrices of the two stages keep their pairs' relative order, so the greedy passes over this list, the
+    high rows first and then the others (on the columns still free), are match() on each sub-matrix."""
+    t = sim.shape[1]
+    values = sim.ravel()
+    flat = np.flatnonzero(values >= threshold)
+    if len(flat) > 1:
+        flat = flat[np.argsort(-values[flat], kind="stable")]
+    pairs = [divmod(f, t) for f in flat.tolist()]
+    if high is not None:
+        first = high.tolist()
+        pairs = [rc for rc in pairs if first[rc[0]]] + [rc for rc in pairs if not first[rc[0]]]
+    used_r, used_c, out = set(), set(), []
+    for r, c in pairs:
+        if r not in used_r and c not in used_c:
+            used_r.add(r)
+            used_c.add(c)
+            out.append((r, c))
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
 def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.ndarray) -> np.ndarray:
     """Two-stage matching (ByteTrack): detections with ``high (N,)`` True are matched first against every track,
     then the others against the tracks left unmatched; same similarity, gate and matcher in both stages.
@@ -138,6 +149,8 @@ def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.nd
     A track taken by a high-score detection is never offered to a low-score one. Returns ``(K, 2)``
     ``[detection, track]`` pairs.
     """
+    if matcher == "greedy" and sim.size:
+        return _greedy(sim, threshold, high)
     hi, lo = np.flatnonzero(high), np.flatnonzero(~high)
     m1 = match(sim[hi], threshold, matcher)
     m1[:, 0] = hi[m1[:, 0]]
@@ -153,9 +166,12 @@ def match_within_gates(dist: np.ndarray, gates: np.ndarray) -> np.ndarray:
     """Optimal assignment minimising the total distance ``dist (N, T)`` among pairs with ``dist <= gates (T,)``
     (each track its own gate); ``(K, 2)`` ``[detection, track]`` pairs, none outside its gate."""
     ok = dist <= gates[None, :]
-    if not ok.any():
+    r_ok, c_ok = np.nonzero(ok)
+    if len(r_ok) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    rows, cols = np.flatnonzero(ok.any(axis=1)), np.flatnonzero(ok.any(axis=0))
+    if len(r_ok) == 1 or (len(set(r_ok.tolist())) == len(r_ok) and len(set(c_ok.tolist())) == len(c_ok)):
+        return np.stack([r_ok, c_ok], axis=1)  # no two pairs share a row or column: the assignment is all of them
+    rows, cols = np.unique(r_ok), np.unique(c_ok)
     sub, sub_ok = dist[np.ix_(rows, cols)], ok[np.ix_(rows, cols)]
     big = 1.0 + 2.0 * float(np.abs(sub[sub_ok]).max()) * max(sub.shape)  # worse than any feasible assignment
     r, c = linear_sum_assignment(np.where(sub_ok, sub, big))

@@ -49,6 +49,7 @@ class ClassTracks:
         self.extra = np.zeros((0, 4))
         self.max_age = params.max_age + _TIME_TOL
         self.t = -np.inf  # time of the current step (s)
+        self._lost = np.zeros(0, bool)  # lost_mask() of the state as the last step left it (see step())
 
     def __len__(self) -> int:
         return len(self.meta)
@@ -75,21 +76,39 @@ class ClassTracks:
 
     # ------------------------------------------------------------------------------------------ the step
     def step(self, dets: np.ndarray, scores: np.ndarray, dt: float, t: float, next_id: int) -> int:
-        """Predict, associate, recover lost tracks, update, birth (death and reporting are done by the caller);
-        ``t`` is the step's time (s). Returns the next free id."""
-        T = len(self.meta)
-        active = ~self.lost_mask()  # before this step's miss count
+        """Predict, associate, recover lost tracks, update, birth (death and reporting are done by the caller,
+        :meth:`report_mask` and :meth:`remove_dead`); ``t`` is the step's time (s). Returns the next free id.
+
+        The lost mask is computed once, when the step is done, and serves the reporting, the removal and the next
+        step (its active tracks are those not lost before this step's miss count): nothing changes the tracks in
+        between."""
+        lost = self._lost
         self.t = t
+        T = len(self.meta)
         if T:
             self.kf.predict(dt)
             self.meta[:, self.AGE:self.TSU + 1] += 1
-        matches = self._associate(dets, scores, np.flatnonzero(active))
+        if len(dets):
+            next_id = self._match_and_update(dets, scores, t, next_id, lost if T and lost.any() else None)
+        self._lost = self.lost_mask()
+        return next_id
+
+    def _match_and_update(self, dets: np.ndarray, scores: np.ndarray, t: float, next_id: int,
+                          lost: np.ndarray | None) -> int:
+        """Associate the detections ``dets (N >= 1, 7)`` with the active tracks (``lost``: the lost pool's mask
+        before this step, None when it is empty), recover lost tracks, update, birth; returns the next free id."""
+        active = None if lost is None else np.flatnonzero(~lost)  # None: every track
+        if len(self.meta) and (active is None or len(active)):
+            matches = self._associate(dets, scores, active)
+        else:
+            matches = _EMPTY_PAIRS
         unmatched = np.ones(len(dets), bool)
         unmatched[matches[:, 0]] = False
-        if self.p.lost_max_age_s > 0 and unmatched.any() and not active.all():
-            rec = self._recover(dets, np.flatnonzero(unmatched), np.flatnonzero(active), np.flatnonzero(~active), t)
-            matches = np.concatenate([matches, rec])
-            unmatched[rec[:, 0]] = False
+        if lost is not None and self.p.lost_max_age_s > 0 and unmatched.any():
+            rec = self._recover(dets, np.flatnonzero(unmatched), active, np.flatnonzero(lost), t)
+            if len(rec):
+                matches = np.concatenate([matches, rec])
+                unmatched[rec[:, 0]] = False
         if len(matches):
             self._update(matches[:, 1], dets[matches[:, 0]], scores[matches[:, 0]], t)
         if self.p.birth_score is not None:
@@ -98,22 +117,23 @@ class ClassTracks:
             next_id = self._birth(dets[unmatched], scores[unmatched], t, next_id)
         return next_id
 
-    def _associate(self, dets: np.ndarray, scores: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Match detections with the tracks ``rows`` -> ``(K, 2)`` [detection, track row] pairs."""
+    def _associate(self, dets: np.ndarray, scores: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
+        """Match detections with the tracks ``rows`` (None: all) -> ``(K, 2)`` [detection, track row] pairs."""
         p = self.p
-        if len(dets) == 0 or len(rows) == 0:
-            return _EMPTY_PAIRS
         if p.metric.startswith("mahalanobis"):
-            m = self.kf.meas_dim
-            S = self.kf.P[rows, :m, :m] + self.kf.r
-            sim = -mahalanobis(dets[:, self.meas_idx], self.kf.x[rows, :m], S, self.yaw)
+            m, kf = self.kf.meas_dim, self.kf
+            S = (kf.P[:, :m, :m] if rows is None else kf.P[rows, :m, :m]) + kf.r
+            z_pred = kf.x[:, :m] if rows is None else kf.x[rows, :m]
+            sim = -mahalanobis(dets[:, self.meas_idx], z_pred, S, self.yaw)
         else:
-            sim = similarity(p.metric, dets, self.boxes()[rows], self.gate)
+            trks = self.boxes()
+            sim = similarity(p.metric, dets, trks if rows is None else trks[rows], self.gate)
         if p.two_stage_score is None:
             pairs = match(sim, self.thr, p.matcher)
         else:
             pairs = match_two_stage(sim, self.thr, p.matcher, scores >= p.two_stage_score)
-        pairs[:, 1] = rows[pairs[:, 1]]
+        if rows is not None:
+            pairs[:, 1] = rows[pairs[:, 1]]
         return pairs
 
     def _recover(self, dets: np.ndarray, free: np.ndarray, active: np.ndarray, lost: np.ndarray,
@@ -124,16 +144,21 @@ class ClassTracks:
         A detection within ``lost_gate_m`` of an ``active`` track's prediction is not offered: it is that track's
         person seen badly (or a duplicate), and giving it to a lost track would make two tracks of one person."""
         p = self.p
+        x = self.kf.x
         if len(active):
-            d = dets[free, None, :2] - self.kf.x[None, active, :2]
+            d = dets[free, None, :2] - x[None, active, :2]
             free = free[~((d * d).sum(axis=2) < p.lost_gate_m ** 2).any(axis=1)]
             if len(free) == 0:
                 return _EMPTY_PAIRS
-        d = dets[free, None, :2] - self.kf.x[None, lost, :2]
+        d = dets[free, None, :2] - x[None, lost, :2]
         dist = np.sqrt((d * d).sum(axis=2))
         gates = p.lost_gate_m + p.lost_gate_speed * np.maximum(t - self.extra[lost, self.T_UPDATE], 0.0)
         pairs = match_within_gates(dist, gates)
-        return np.stack([free[pairs[:, 0]], lost[pairs[:, 1]]], axis=1).astype(np.int64).reshape(-1, 2)
+        if len(pairs) == 0:
+            return _EMPTY_PAIRS
+        pairs[:, 0] = free[pairs[:, 0]]
+        pairs[:, 1] = lost[pairs[:, 1]]
+        return pairs
 
     def _update(self, ti: np.ndarray, md: np.ndarray, ms: np.ndarray, t: float) -> None:
         """Correct tracks ``ti`` with their matched detections ``md (K, 7)`` of scores ``ms (K,)`` at time ``t``."""
@@ -142,14 +167,16 @@ class ClassTracks:
         yaw_k = self.yaw
         pred = self.kf.x[ti, yaw_k]
         obs = wrap_angle(z[:, yaw_k])
-        flip = np.abs(wrap_angle(obs - pred)) > np.pi / 2
+        turn = wrap_angle(obs - pred)
+        flip = np.abs(turn) > np.pi / 2
         if flip.any():
             if p.orientation_flip == "detection":
                 obs = np.where(flip, obs + np.pi, obs)
             else:  # AB3DMOT: the track's predicted yaw turns by pi
                 pred = np.where(flip, wrap_angle(pred + np.pi), pred)
                 self.kf.x[ti, yaw_k] = pred
-        z[:, yaw_k] = pred + wrap_angle(obs - pred)  # innovation within [-pi/2, pi/2]
+            turn = wrap_angle(obs - pred)
+        z[:, yaw_k] = pred + turn  # innovation within [-pi/2, pi/2]
         self.kf.update(ti, z)
         meta = self.meta
         meta[ti, self.HITS] += 1
@@ -170,7 +197,10 @@ class ClassTracks:
         meta[:, self.HITS] = 1
         if self.p.confirm_score is not None:
             meta[:, self.CONF] = ns >= self.p.confirm_score
-        extra = np.column_stack([ns, nd[:, 2], nd[:, 5], np.full(n_new, t)])
+        extra = np.empty((n_new, 4))
+        extra[:, self.SCORE] = ns
+        extra[:, self.ZMEAN:self.HMEAN + 1] = nd[:, 2:6:3]  # z, h
+        extra[:, self.T_UPDATE] = t
         T = len(self.meta)
         self.meta = np.concatenate([self.meta, meta]) if T else meta
         self.extra = np.concatenate([self.extra, extra]) if T else extra
@@ -181,22 +211,24 @@ class ClassTracks:
         """Tracks to report: active (not lost), and confirmed (``n_init`` hits or a score >= ``confirm_score``)
         unless the tracker is in its warm-up: its first ``n_init`` sweeps (AB3DMOT's rule), in time the first
         ``(n_init - 1) * dt_nominal`` seconds (``elapsed`` since the start or the last gap reset) -- the same
-        sweeps at the nominal rate, and no longer when sweeps are dropped."""
+        sweeps at the nominal rate, and no longer when sweeps are dropped. Call after :meth:`step`."""
         p = self.p
-        ok = ~self.lost_mask()
+        ok = ~self._lost
         warm = frame_count <= p.n_init and elapsed <= (p.n_init - 1) * p.dt_nominal + _TIME_TOL
-        if not warm:
+        if not warm and p.n_init > 1:  # every track has a hit (its birth)
             ok &= (self.meta[:, self.HITS] >= p.n_init) | (self.meta[:, self.CONF] > 0)
         return ok
 
     def remove_dead(self, t: float) -> None:
         """Delete the tracks that missed ``n_term`` consecutive steps and, with a lost pool, whose last match is
-        more than ``lost_max_age_s`` seconds before ``t``."""
-        dead = self.lost_mask()
-        if self.p.lost_max_age_s > 0 and dead.any():
-            dead &= t - self.extra[:, self.T_UPDATE] > self.p.lost_max_age_s
+        more than ``lost_max_age_s`` seconds before ``t`` (the step's time). Call after :meth:`step`."""
+        dead = self._lost
         if not dead.any():
             return
+        if self.p.lost_max_age_s > 0:
+            dead = dead & (t - self.extra[:, self.T_UPDATE] > self.p.lost_max_age_s)
+            if not dead.any():
+                return
         alive = ~dead
         self.kf.keep(alive)
-        self.meta, self.extra = self.meta[alive], self.extra[alive]
+        self.meta, self.extra, self._lost = self.meta[alive], self.extra[alive], self._lost[alive]
