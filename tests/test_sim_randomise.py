@@ -133,3 +133,16 @@ def test_kitti_draw_alone_randomises_nothing_else() -> None:
     assert d.kitti and d.pitch == d.roll == 0.0 and d.mixed_pixel_prob == 0.0 and d.intensity_gain == 1.0
     assert d.dead_beams is None and d.lidar.dropout_prob == cfg.lidar.dropout_prob
     assert abs(d.dz - (1.73 - cfg.lidar.height)) < 1e-12
+
+
+def test_a_fraction_of_the_randomised_split_is_randomised() -> None:
+    from datasets.sim.generate import sequence_specs
+
+    cfg = SimConfig()
+    specs = sequence_specs(cfg, "train")
+    n = len(specs)
+    assert sum(s.randomise for s in specs) == round(n * cfg.randomisation.fraction)
+    assert not any(s.randomise for s in sequence_specs(cfg, "val"))
+    assert all(s.kitti_geometry for s in sequence_specs(cfg, "test_kitti"))
+    full = replace(cfg, randomisation=replace(cfg.randomisation, fraction=1.0))
+    assert all(s.randomise for s in sequence_specs(full, "train"))

@@ -295,6 +295,8 @@ class RandomisationConfig:
 
     Attributes:
         enabled: off: randomised splits are simulated like the others.
+        fraction: the share of a ``randomise`` split's sequences that are randomised (spread evenly over the
+            split; the others are the robot's own rig, so the detector still sees mostly what it is deployed on).
         models: the LiDAR models to draw from (``weight`` each).
         height_prob: probability that a sequence draws its mounting height from ``height_range`` (else
             ``lidar.height``).
@@ -317,6 +319,7 @@ class RandomisationConfig:
     """
 
     enabled: bool = True
+    fraction: float = 0.5
     models: dict[str, LidarModelConfig] = field(default_factory=_default_lidar_models)
     height_prob: float = 0.5
     height_range: Range = (0.3, 1.8)

@@ -96,10 +96,17 @@ def _hard_negative_indices(n: int, ratio: float) -> set[int]:
     return {int(round(x)) for x in np.linspace(0, n - 1, k + 2)[1:-1]} if k < n else set(range(n))
 
 
+def _randomised_indices(n: int, fraction: float) -> set[int]:
+    """``round(n * fraction)`` indices spread evenly over ``0 .. n-1``, counted from the end (so that they are
+    not the hard-negative indices of :func:`_hard_negative_indices` for the usual ratios)."""
+    return {n - 1 - k for k in _hard_negative_indices(n, fraction)} if fraction < 1 else set(range(n))
+
+
 def sequence_specs(cfg: SimConfig, split: str) -> list[SequenceSpec]:
     """The sequences of ``split``; scene seeds are ``generation.seed * 10^7 + seed_base + index``.
 
-    ``round(sequences * crowd.hard_negative_ratio)`` of them, spread evenly, are hard negatives (no people).
+    ``round(sequences * crowd.hard_negative_ratio)`` of them, spread evenly, are hard negatives (no people); in a
+    ``randomise`` split ``round(sequences * randomisation.fraction)`` of them are domain-randomised.
     """
     splits = cfg.generation.splits
     if split not in splits:
@@ -107,8 +114,9 @@ def sequence_specs(cfg: SimConfig, split: str) -> list[SequenceSpec]:
     sc = splits[split]
     base = int(cfg.generation.seed) * 10_000_000 + int(sc.seed_base)
     neg = _hard_negative_indices(sc.sequences, cfg.crowd.hard_negative_ratio)
+    rand = _randomised_indices(sc.sequences, cfg.randomisation.fraction) if sc.randomise else set()
     return [SequenceSpec(split=split, index=k, name=f"{split}_{k:03d}", seed=base + k, frames=sc.frames,
-                         camera_stride=sc.camera_stride, hard_negative=k in neg, randomise=sc.randomise,
+                         camera_stride=sc.camera_stride, hard_negative=k in neg, randomise=k in rand,
                          kitti_geometry=sc.kitti_geometry)
             for k in range(sc.sequences)]
 
