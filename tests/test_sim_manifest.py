@@ -10,6 +10,8 @@ detector tasks' data folders.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import json
 import logging
@@ -143,6 +145,14 @@ def test_run_folder_records_the_data_manifest_hash(two_builds: Tuple[Path, Path]
     assert any("changed since this run last started" in r.getMessage() for r in caplog.records)
     record = json.loads((tmp_path / "run" / "data_manifest.json").read_text())
     assert record["train"]["manifest_hash"] == manifest_hash(other) != manifest_hash(one)
+    # a run folder holding a checkpoint is not resumed (nor reported complete) on other data
+    Trainer(OtherToy(ToyConfig()), cfg, tmp_path / "done", seed=0).fit()
+    with pytest.raises(RuntimeError, match="trained on other data.*trainer.run_name"):
+        Trainer(SimToy(ToyConfig()), cfg, tmp_path / "done", seed=0).setup()
+    fresh = Trainer(SimToy(ToyConfig()), dataclasses.replace(cfg, resume=False), tmp_path / "done", seed=0)
+    fresh.fit()  # trainer.resume=false: retrained from step 0 on the new data
+    record = json.loads((tmp_path / "done" / "data_manifest.json").read_text())
+    assert record["train"]["manifest_hash"] == manifest_hash(one)
     # the plain toy task names no data folder: nothing is written
     Trainer(ToyTask(ToyConfig()), cfg, tmp_path / "toy", seed=0).fit()
     assert not (tmp_path / "toy" / "data_manifest.json").exists()

@@ -338,8 +338,9 @@ class Trainer:
     def _write_data_manifest(self) -> None:
         """``<out_dir>/data_manifest.json``: per split (``task.data_folders()``) the folder read and its data
         manifest hash (:func:`datasets.sim.generate.manifest_hash`; null where the data has none: KITTI, robot
-        recordings, a simulator split generated before manifests existed). Written at every setup; a resumed run
-        whose data hash changed logs a warning."""
+        recordings, a simulator split generated before manifests existed). Written at every setup; a run folder
+        whose data hash changed is an error when it holds a checkpoint that ``trainer.resume`` would continue (or
+        report complete), a warning otherwise."""
         folders = self.task.data_folders()
         if not folders:
             return
@@ -365,6 +366,14 @@ class Trainer:
             old = {}
         changed = [s for s, r in record.items() if isinstance(old.get(s), dict) and r["manifest_hash"] is not None
                    and old[s].get("manifest_hash") not in (None, r["manifest_hash"])]
+        if changed and self.cfg.resume and self.last_path.exists():
+            # The run hash covers the configuration, not the data: a simulator change (or regenerated data) under
+            # an unchanged config must not resume -- or report "complete" -- a run trained on other data.
+            raise RuntimeError(
+                f"{self.out_dir}: its checkpoint was trained on other data ({', '.join(changed)}: manifest hash "
+                f"{[old[s].get('manifest_hash') for s in changed]} -> {[record[s]['manifest_hash'] for s in changed]}); "
+                "set trainer.run_name=<a new name> to train on the new data in a new folder, or trainer.resume=false "
+                "to retrain this folder from step 0")
         if changed:
             log.warning("%s: the data of %s changed since this run last started (manifest hash %s -> %s)", self.out_dir,
                         ", ".join(changed), [old[s].get("manifest_hash") for s in changed],
