@@ -30,10 +30,13 @@ AP are 0.
 Keys of the result (``t`` = ``f"{iou:.2f}"``, ``R`` = ``f"{roi:g}"``, bins ``f"range{lo:g}-{hi:g}"``)::
 
     ap3d@t/roiR, apbev@t/roiR, precision@t/roiR, recall@t/roiR, precision@t/roiR/range3-5,
-    recall@t/roiR/range3-5, num_gt/roiR, num_pred/roiR, num_gt/roiR/range3-5, num_pred/roiR/range3-5
+    recall@t/roiR/range3-5, num_gt/roiR, num_pred/roiR, num_gt/roiR/range3-5, num_pred/roiR/range3-5,
+    f1_threshold@t/roiR, f1@t/roiR
 
 e.g. ``ap3d@0.25/roi10``, ``apbev@0.50/roi5``, ``recall@0.50/roi10/range3-5``. ``num_pred`` counts the
-detections at or above ``score_threshold``.
+detections at or above ``score_threshold``. ``f1_threshold`` is the score cut-off with the best 3D F1
+(:func:`best_f1_threshold`), the value to deploy as ``runtime.lidar_score_threshold`` when the model's scores
+are calibrated differently from the default 0.5 (short training runs score lower).
 """
 from __future__ import annotations
 
@@ -165,6 +168,23 @@ def average_precision(scores: np.ndarray, is_tp: np.ndarray, num_gt: int, num_po
     return float(rho.mean())
 
 
+def best_f1_threshold(scores: np.ndarray, is_tp: np.ndarray, num_gt: int) -> Tuple[float, float]:
+    """``(threshold, F1)``: the score cut-off (keep detections with ``score >= threshold``) that maximises F1
+    over the counted detections (``scores``, TP flags; ignored ones removed); ``(nan, nan)`` without ground
+    truth or detections. Ties: the higher threshold. Exact because the greedy matching does not depend on
+    the cut-off (detections are matched in descending score order)."""
+    if num_gt <= 0 or len(scores) == 0:
+        return float("nan"), float("nan")
+    order = np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
+    s = np.asarray(scores, dtype=np.float64)[order]
+    ctp = np.cumsum(np.asarray(is_tp, dtype=bool)[order])
+    last = np.r_[s[1:] != s[:-1], True]  # a cut-off keeps every detection of equal score
+    k = np.flatnonzero(last)
+    f1 = 2.0 * ctp[k] / ((k + 1) + num_gt)  # 2 TP / (detections kept + GT)
+    best = int(np.argmax(f1))
+    return float(s[k[best]]), float(f1[best])
+
+
 def evaluate_detections(predictions: Sequence[Any], ground_truth: Sequence[Any], *,
                         iou_thresholds: Sequence[float] = DEFAULT_IOU_THRESHOLDS,
                         rois: Sequence[float] = DEFAULT_ROIS,
@@ -230,6 +250,8 @@ def evaluate_detections(predictions: Sequence[Any], ground_truth: Sequence[Any],
                                                              num_recall_points)
                 if kind != "3d":
                     continue
+                out[f"f1_threshold@{T}/{R}"], out[f"f1@{T}/{R}"] = best_f1_threshold(s[counted], o[counted] == TP,
+                                                                                    num_gt)
                 bins = [(None, None)] + [(lo, hi) for lo, hi in range_bins]
                 for lo, hi in bins:
                     tp = fp = hit_gt = n_gt = 0

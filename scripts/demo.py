@@ -117,6 +117,25 @@ def stage_train(out: Path, detector: str, trainer: str, extra: List[str]) -> Dic
     return res
 
 
+#: The final metric of the TANet run whose value the export deploys as ``runtime.lidar_score_threshold``.
+F1_THRESHOLD = "f1_threshold@0.25/roi10"
+
+
+def stage_export(out: Path, dataset: List[str], tanet: Dict[str, Any]) -> Dict[str, Any]:
+    """``python export.py``; the LiDAR score thresholds (``runtime.lidar_score_threshold`` and the fusion's
+    ``runtime.fusion.thresh_lidar``) are the TANet run's best-F1 cut-off on its val split
+    (``f1_threshold@0.25/roi10``; a short run's scores sit lower than the default 0.5 assumes), when it has one."""
+    thr = (tanet.get("final_metrics") or {}).get(F1_THRESHOLD)
+    ok = isinstance(thr, (int, float)) and thr == thr
+    # both LiDAR cut-offs: the runtime's and the fusion's rule (c) (thesis Algorithm 1), 0.5 each by default
+    extra = [f"runtime.lidar_score_threshold={float(thr):.3f}", f"runtime.fusion.thresh_lidar={float(thr):.3f}"] if ok else []
+    if extra:
+        log.info("LiDAR score thresholds %s (the best F1@0.25 on the val split)", extra[0].split("=")[1])
+    res = _run([sys.executable, "export.py", f"work_dir={out}", *dataset, *extra], out / "export.log")
+    res["lidar_score_threshold"] = float(extra[0].split("=")[1]) if extra else None
+    return res
+
+
 def stage_eval(out: Path, dataset: List[str], frames: int) -> Dict[str, Any]:
     """``eval.py split=test`` on the exported models; echoes the report's summary to the log."""
     log_file = out / "eval.log"
@@ -167,8 +186,7 @@ def main(argv: List[str] | None = None) -> int:
                    ("train_yolo_tiny", lambda: stage_train(out, "yolo_person_tiny", "yolo_cpu",
                                                            dataset + short["yolo"]))]
         eval_frames = args.eval_frames
-    stages.append(("export", lambda: _run([sys.executable, "export.py", f"work_dir={out}", *dataset],
-                                          out / "export.log")))
+    stages.append(("export", lambda: stage_export(out, dataset, summary.get("train_tanet_ped", {}))))
     stages.append(("eval_test", lambda: stage_eval(out, dataset, eval_frames)))
     summary: Dict[str, Any] = {}
     ok = True

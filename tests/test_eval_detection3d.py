@@ -155,3 +155,20 @@ def test_evaluation_imports_without_torch():
             "sys.meta_path.insert(0, B())\n"
             "import evaluation, evaluation.detection3d\n")
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, timeout=60)
+
+
+def test_best_f1_threshold_is_the_brute_force_optimum() -> None:
+    from evaluation.detection3d import best_f1_threshold
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n, num_gt = int(rng.integers(1, 40)), int(rng.integers(1, 30))
+        scores = np.round(rng.random(n), 1)  # ties
+        tp = rng.random(n) < 0.6
+        thr, f1 = best_f1_threshold(scores, tp, num_gt)
+        best = max((2 * tp[scores >= t].sum() / ((scores >= t).sum() + num_gt), t) for t in np.unique(scores))
+        assert f1 == pytest.approx(best[0]) and thr == max(t for t in np.unique(scores)
+                                                            if 2 * tp[scores >= t].sum() / ((scores >= t).sum()
+                                                                                            + num_gt) == best[0])
+    assert all(np.isnan(v) for v in best_f1_threshold(np.zeros(0), np.zeros(0, bool), 3))
+    assert all(np.isnan(v) for v in best_f1_threshold(np.ones(2), np.ones(2, bool), 0))

@@ -319,7 +319,7 @@ class RandomisationConfig:
     """
 
     enabled: bool = True
-    fraction: float = 0.5
+    fraction: float = 1.0
     models: dict[str, LidarModelConfig] = field(default_factory=_default_lidar_models)
     height_prob: float = 0.5
     height_range: Range = (0.3, 1.8)
