@@ -191,8 +191,8 @@ def test_runtime_defaults():
     assert (c.bins, c.depth_min, c.depth_max, c.l_offset, c.h_fix, c.l_fix, c.range_max) == \
         (100, 0.0, 5.0, 0.2, 1.8, 0.4, 5.0)
     t = rt.tracker  # the runtime's default tracker is the robot preset (configs/runtime/tracker/robot.yaml)
-    assert (t.n_init, t.n_term, t.iou_threshold, t.metric, t.matcher, t.mode, t.lost_max_age_s) == \
-        (3, 3, -0.2, "giou_3d", "hungarian", "3d", 1.5)
+    assert (t.n_init, t.n_term, t.iou_threshold, t.metric, t.matcher, t.mode, t.lost_max_age_s, t.two_stage_score) == \
+        (3, 3, 0.0, "giou_3d", "hungarian", "3d", 1.5, 0.6)
     assert len(t.noise_q) == 10 and len(t.noise_r) == 7
     thesis = configs.to_dataclass(configs.compose_config(["runtime/tracker=thesis"])).runtime.tracker
     assert (thesis.n_init, thesis.n_term, thesis.iou_threshold, thesis.metric, thesis.matcher, thesis.mode) == \

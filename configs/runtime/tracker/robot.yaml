@@ -4,13 +4,20 @@
 #      python -m evaluation.fit_tracker_noise --robot-dir data_cache/sim/9c4a9ea84348/train \
 #          --export-dir outputs/export --diagonal
 #    (30,638 ground-truth transitions, 23,175 matched fused detections; the detector's yaw error is 0.67 rad);
-#  * association on 3D GIoU >= -0.2 (Hungarian): noisy boxes that no longer overlap their track still match;
+#  * association on 3D GIoU >= 0.0 (Hungarian; -0.2 until 2026-12-18): noisy boxes that barely overlap their
+#    track still match; two-stage: detections scoring >= 0.6 are matched first, the rest only to the tracks left;
 #  * a lost-track pool of 1.5 s, recovery within 0.5 m + 0.5 m/s x the time since the last match.
 # Val split, fused detections, against thesis (eval.py's "tracker preset" rows): sAMOTA 61.1 vs 57.1, recall
 # 0.816 vs 0.754, HOTA 25.0 vs 20.2, IDS 98 vs 86, MOTA 38.4 vs 39.3 (docs/tracker.md). Refit the noise for your
 # own detector and robot data with the command above.
+# Re-tuned 2026-12-18 on the simulator v4 val split with the domain-randomised tanet_cpu model (LiDAR cut-off
+# 0.407, its best F1 on val) + yolo_cpu, `python -m evaluation.sim_tracker_sweep --export-dir ... preset=robot
+# iou_threshold=-0.2,0.0,0.2 two_stage_score=null,0.6 lost_gate_m=0.3,0.5` (and n_init, n_term, lost_max_age_s,
+# Mahalanobis gates): sAMOTA 53.2 vs thesis 49.3, recall 0.851 vs 0.801, HOTA 26.1 vs 19.1, IDS 135 vs 131
+# (the old robot setting: 52.2, 0.859, 25.9, IDS 146). No setting halved the thesis preset's ID switches.
 metric: giou_3d
-iou_threshold: -0.2
+iou_threshold: 0.0
+two_stage_score: 0.6
 lost_max_age_s: 1.5
 lost_gate_m: 0.5
 lost_gate_speed: 0.5
