@@ -36,8 +36,10 @@ SMALL_ARCH = ["detector.arch.ta_boost_channels=8", "detector.arch.pillar_channel
               "detector.arch.upsample_filters=16", "detector.arch.psa_reduce_channels=4",
               "detector.max_points_per_pillar=32"]
 #: The smoke dataset with sitting people (ignore boxes) and one people-free sequence (hard negatives).
-#: (sequence seed 2 is people-free with this ratio; seeds 0 and 1 seat people on chairs).
+#: (sequence seed 2 is people-free with this ratio; seeds 0 and 1 seat people on chairs: indoor scenes only, the
+#: randomised train split's outdoor mix has no chairs).
 SIM = ["++dataset.sim.pedestrians.sitting_prob=0.3", "++dataset.sim.crowd.hard_negative_ratio=0.5",
+       "++dataset.sim.randomisation.outdoor_prob=0.0",
        "++dataset.sim.crowd.count=[8.0,12.0]",
        "++dataset.sim.furniture.tables_per_100m2=[3.0,5.0]", "++dataset.sim.furniture.chairs_per_table=[2.0,3.0]",
        "++dataset.sim.generation.splits.train={sequences: 3, frames: 4, camera_stride: 0, seed_base: 0}"]
