@@ -93,14 +93,26 @@ def _pick_model(dr: RandomisationConfig, rng: np.random.Generator) -> str:
     return names[int(rng.choice(len(names), p=w / w.sum()))]
 
 
+def _kitti_model(dr: RandomisationConfig) -> LidarModelConfig:
+    """``dr.models[dr.kitti_model]``; ValueError naming the key when it is not a configured model."""
+    if dr.kitti_model not in dr.models:
+        raise ValueError(f"randomisation.kitti_model: {dr.kitti_model!r} is not one of randomisation.models "
+                         f"{sorted(dr.models)}")
+    return dr.models[dr.kitti_model]
+
+
+def _kitti_crop(dr: RandomisationConfig, copy: int) -> dict:
+    """The crop fields of :class:`SensorDraw` for copy direction ``copy`` (of ``kitti_copies``), in radians."""
+    return {"crop_azimuth": 2 * np.pi * copy / max(1, dr.kitti_copies), "crop_hfov": float(np.radians(dr.kitti_hfov_deg)),
+            "crop_vfov": (float(np.radians(dr.kitti_vfov_deg[0])), float(np.radians(dr.kitti_vfov_deg[1])))}
+
+
 def draw_sensor(cfg: SimConfig, rng: np.random.Generator) -> SensorDraw:
     """One randomised sequence's LiDAR (every draw from ``rng``, in a fixed order)."""
     dr = cfg.randomisation
     kitti = bool(rng.random() < dr.kitti_prob)
     name = dr.kitti_model if kitti else _pick_model(dr, rng)
-    if name not in dr.models:
-        raise ValueError(f"randomisation.kitti_model: {name!r} is not one of randomisation.models {sorted(dr.models)}")
-    model = dr.models[name]
+    model = _kitti_model(dr) if kitti else dr.models[name]
     if kitti:
         height = float(dr.kitti_height)
     elif rng.random() < dr.height_prob:
@@ -118,25 +130,18 @@ def draw_sensor(cfg: SimConfig, rng: np.random.Generator) -> SensorDraw:
                       dz=height - float(cfg.lidar.height), dead_beams=dead,
                       mixed_pixel_prob=float(rng.uniform(*dr.mixed_pixel_prob)), mixed_pixel_jump=dr.mixed_pixel_jump,
                       intensity_gain=float(rng.uniform(*dr.intensity_gain)), intensity=model.intensity, kitti=kitti,
-                      crop_azimuth=2 * np.pi * copy / max(1, dr.kitti_copies), crop_hfov=np.radians(dr.kitti_hfov_deg),
-                      crop_vfov=(float(np.radians(dr.kitti_vfov_deg[0])), float(np.radians(dr.kitti_vfov_deg[1]))))
+                      **_kitti_crop(dr, copy))
 
 
 def kitti_draw(cfg: SimConfig, rng: np.random.Generator) -> SensorDraw:
     """The KITTI-AGV geometry alone (a ``kitti_geometry`` split): the ``kitti_model`` at ``kitti_height``, level,
     its configured noise, the crop centred on one of the ``kitti_copies`` azimuths; nothing else randomised."""
     dr = cfg.randomisation
-    if dr.kitti_model not in dr.models:
-        raise ValueError(f"randomisation.kitti_model: {dr.kitti_model!r} is not one of randomisation.models "
-                         f"{sorted(dr.models)}")
-    model = dr.models[dr.kitti_model]
+    model = _kitti_model(dr)
     height = float(dr.kitti_height)
-    copies = max(1, dr.kitti_copies)
     return SensorDraw(model=dr.kitti_model, lidar=replace(lidar_for_model(cfg.lidar, model), height=height),
                       height=height, dz=height - float(cfg.lidar.height), intensity=model.intensity, kitti=True,
-                      crop_azimuth=2 * np.pi * int(rng.integers(copies)) / copies,
-                      crop_hfov=np.radians(dr.kitti_hfov_deg),
-                      crop_vfov=(float(np.radians(dr.kitti_vfov_deg[0])), float(np.radians(dr.kitti_vfov_deg[1]))))
+                      **_kitti_crop(dr, int(rng.integers(max(1, dr.kitti_copies)))))
 
 
 def fov_mask(xyz: np.ndarray, azimuth: float, hfov: float, vfov: tuple[float, float]) -> np.ndarray:
