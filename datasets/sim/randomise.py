@@ -165,7 +165,8 @@ def mixed_pixel_ranges(t: np.ndarray, beams: int, columns: int, jump: float, pro
     img = out.reshape(beams, columns)
     for shift in (1, -1):
         nb = np.roll(img, shift, axis=1)
-        edge = np.isfinite(img) & np.isfinite(nb) & (nb - img > jump)
+        with np.errstate(invalid="ignore"):  # inf - inf where neither beam hit: masked by isfinite
+            edge = np.isfinite(img) & np.isfinite(nb) & (nb - img > jump)
         pick = edge & (rng.random(img.shape) < prob)
         u = rng.random(int(pick.sum()))
         img[pick] = img[pick] + u * (nb[pick] - img[pick])
