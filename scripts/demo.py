@@ -77,6 +77,7 @@ def _pump(proc: subprocess.Popen, fh: Any, tag: str) -> None:
     assert proc.stdout is not None
     for line in proc.stdout:
         fh.write(line)
+        fh.flush()  # the log can be followed (tail -f) while the stage runs
         m = _ECHO.search(line)
         if m and (m.group(1) is None or int(m.group(1)) % _ECHO_EVERY == 0):
             log.info("  %s%s", tag, line.rstrip()[:160])
