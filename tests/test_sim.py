@@ -386,8 +386,41 @@ def test_optitrack_check_scores_the_auto_boxes_against_ground_truth(tmp_path: Pa
     from datasets.sim.optitrack_check import check_split
 
     cfg = _tiny(tmp_path)
+    assert cfg.labels.box_style == "tight"  # the OptiTrack labeller fits one frame's points: the tight convention
     res = check_split(cfg, "test", progress=False)
     s = res.summary(min_points=30)
     assert len(res.ious) == len(res.num_points) > 0 and res.rejected_scans == 0
     assert s["people"] == sum(s["histogram"].values()) > 0
     assert s["mean_iou"] > 0.5 and s["fraction_iou_ge"] >= 0.75
+
+
+def _sizes_by_track(cfg: SimConfig, seed: int, frames: int) -> dict:
+    out: dict = {}
+    for fr in SequenceSimulator(cfg, seed=seed, frames=frames, camera_stride=0):
+        b = fr.sample.boxes
+        for tid, box, ign in zip(b.track_ids, b.boxes, b.ignore):
+            if not ign:
+                out.setdefault(int(tid), []).append(box[3:5].copy())
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_envelope_boxes_keep_one_size_along_a_track_and_contain_the_tight_ones() -> None:
+    """``labels.box_style``: envelope l / w constant per standing or walking person and never smaller than that
+    frame's tight extents; tight (the default) l follows the stride."""
+    tight_cfg = small_test_config(people=(6.0, 8.0))
+    assert tight_cfg.labels.box_style == "tight"
+    tight = _sizes_by_track(tight_cfg, seed=4, frames=8)
+    cfg = small_test_config(people=(6.0, 8.0))
+    cfg.labels.box_style = "envelope"
+    env = _sizes_by_track(cfg, seed=4, frames=8)
+    assert env.keys() == tight.keys() and len(env) >= 3
+    long_tracks = [k for k, v in env.items() if len(v) >= 4]
+    assert long_tracks
+    for k in long_tracks:
+        # constant up to the few mm by which a pose between the 16 sampled phases can pass the envelope (that
+        # frame's own pose then widens the box, so the mesh always stays inside)
+        assert np.ptp(env[k], axis=0).max() < 0.01, f"track {k} changed size: {env[k]}"
+        assert (env[k] >= tight[k] - 1e-12).all()
+    assert max(np.ptp(tight[k][:, 0]) for k in long_tracks) > 0.05  # a walker's tight length moves with the gait
+    with pytest.raises(ValueError, match="sim.labels.box_style"):
+        replace(cfg.labels, box_style="loose")

@@ -383,12 +383,23 @@ class LabelConfig:
     """Label definitions (see docs/sim.md)."""
 
     box_pad: float = 0.002  # horizontal numerical guard added around the mesh's tight extents (metres)
+    # "tight": that frame's mesh extents (l varies with the stride, 0.25-1.05 m); "envelope": a standing or
+    # walking person's l / w are the extents of the whole gait cycle (constant along the track, as KITTI's
+    # annotators draw pedestrians; measured in docs/sim.md, not the default). Sitting people are tight either way.
+    box_style: str = "tight"
+    envelope_phases: int = 16  # gait phases sampled (full amplitude) for the envelope
     max_range_3d: float = 40.0  # people farther from the LiDAR are not labelled
     min_points_3d: int = 1  # people with fewer LiDAR returns are not labelled in 3D
     min_visible_px: int = 20  # people with fewer visible pixels get no 2D label
     ignore_below_height_px: float = 12.0  # 2D boxes lower than this are flagged ignore
     silhouette_max_rays: int = 120_000  # cap on rays for one person's unoccluded silhouette (stride grows)
     silhouette_margin_px: int = 4
+
+    def __post_init__(self) -> None:
+        if self.box_style not in ("envelope", "tight"):
+            raise ValueError(f"sim.labels.box_style: expected 'envelope' or 'tight', got {self.box_style!r}")
+        if self.envelope_phases < 1:
+            raise ValueError(f"sim.labels.envelope_phases: expected >= 1, got {self.envelope_phases}")
 
 
 @dataclass

@@ -4,8 +4,10 @@ Definitions (also in docs/sim.md):
 
 * **3D box** (LiDAR frame, project convention ``(x, y, z, l, w, h, yaw)``): yaw is the person's heading
   (body facing, smoothed walking direction; chair direction for sitters). In the person's heading frame ``l``/
-  ``w`` are the tight extents of every mesh vertex (body and carried object) along/across the heading, grown by
-  ``LabelConfig.box_pad`` per side; vertically the box spans floor to stature, ``[0, H]`` in the world (the
+  ``w`` are the extents of every mesh vertex (body and carried object) along/across the heading, grown by
+  ``LabelConfig.box_pad`` per side: with ``box_style: envelope`` (the default) over the person's whole gait cycle
+  at full amplitude (and this frame's pose), so a standing or walking person keeps one size along the track, as
+  KITTI's annotators draw pedestrians; with ``tight``, this frame's pose only (``l`` then follows the stride); vertically the box spans floor to stature, ``[0, H]`` in the world (the
   posed mesh always lies in ``[foot_clearance, H]``); sitting people span floor to their highest vertex + pad.
   Since the mesh is a union of convex parts whose vertices are inside the box, every surface point is too.
 * **num_points**: returned LiDAR points whose ray hit that person's geometry.
@@ -52,6 +54,9 @@ class PersonInstant:
     heading: float  # world yaw
     height: float  # stature
     sitting: bool
+    #: ``(lo (2,), hi (2,))`` person-frame xy extents of the whole gait cycle (:meth:`PersonModel.gait_envelope`);
+    #: ``None``: unknown (the tight extents are used).
+    envelope: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def boxes3d_world(people: list[PersonInstant], cfg: LabelConfig) -> np.ndarray:
@@ -59,7 +64,10 @@ def boxes3d_world(people: list[PersonInstant], cfg: LabelConfig) -> np.ndarray:
     out = np.zeros((len(people), 7))
     for k, p in enumerate(people):
         v = p.local_vertices
-        lo, hi = v[:, :2].min(axis=0) - cfg.box_pad, v[:, :2].max(axis=0) + cfg.box_pad
+        lo, hi = v[:, :2].min(axis=0), v[:, :2].max(axis=0)
+        if cfg.box_style == "envelope" and not p.sitting and p.envelope is not None:
+            lo, hi = np.minimum(lo, p.envelope[0]), np.maximum(hi, p.envelope[1])  # this frame's mesh stays inside
+        lo, hi = lo - cfg.box_pad, hi + cfg.box_pad
         top = float(v[:, 2].max() + cfg.box_pad) if p.sitting else max(p.height, float(v[:, 2].max() + cfg.box_pad))
         mid = (lo + hi) / 2
         c, s = np.cos(p.heading), np.sin(p.heading)

@@ -111,9 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-points", type=int, default=30)
     ap.add_argument("--max-frames", type=int, default=0, help="per sequence; 0 = all")
     ap.add_argument("--data-root", default=None)
+    ap.add_argument("--box-style", default="tight", choices=("tight", "envelope"),
+                    help="the simulated labels compared with (sim.labels.box_style); the OptiTrack labeller fits "
+                         "one frame's points, which is the tight convention (default)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     cfg = SimConfig()
+    cfg.labels.box_style = args.box_style
     if args.data_root:
         cfg.generation.data_root = args.data_root
     res = check_split(cfg, args.split, args.max_frames)

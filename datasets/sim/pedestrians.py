@@ -211,6 +211,17 @@ class PersonModel:
         back = (c[:, 0] < -0.25 * rx) & (c[:, 2] > back_limit * rz)
         return top | back
 
+    def gait_envelope(self, phases: int = 16) -> tuple[np.ndarray, np.ndarray]:
+        """Person-frame xy extents ``(lo (2,), hi (2,))`` of the posed mesh over ``phases`` evenly spaced phases of
+        one stride at full amplitude, and standing (computed once, then cached; idle motion at ``t = 0``)."""
+        cached = getattr(self, "_envelope", None)
+        if cached is None or cached[0] != phases:
+            poses = [self.pose(2 * np.pi * k / phases, 1.0) for k in range(phases)] + [self.pose(0.0, 0.0)]
+            xy = np.concatenate([v[:, :2] for v in poses])
+            cached = (phases, xy.min(axis=0), xy.max(axis=0))
+            self._envelope = cached
+        return cached[1].copy(), cached[2].copy()
+
     def pose(self, phase: float, gait: float, t: float = 0.0) -> np.ndarray:
         """Vertices ``(V, 3)`` in the person frame.
 

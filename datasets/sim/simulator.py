@@ -234,9 +234,12 @@ class SequenceSimulator:
             V = p.model.pose(float(phase[k]), float(amp[k]), t)
             c, s = np.cos(st.heading[k]), np.sin(st.heading[k])
             Vw = V @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) + np.array([st.pos[k, 0], st.pos[k, 1], 0.0])
+            sitting = p.spec.behaviour == "sit"
+            env = None if sitting or self.cfg.labels.box_style != "envelope" else \
+                p.model.gait_envelope(self.cfg.labels.envelope_phases)
             inst.append(PersonInstant(track_id=p.track_id, local_vertices=V, position=st.pos[k].copy(),
-                                      heading=float(st.heading[k]), height=p.spec.height,
-                                      sitting=p.spec.behaviour == "sit"))
+                                      heading=float(st.heading[k]), height=p.spec.height, sitting=sitting,
+                                      envelope=env))
             geoms.append(PersonGeometry(vertices=Vw, triangles=p.model.triangles, tri_material=p.mat_ids))
         return inst, geoms
 
