@@ -51,7 +51,7 @@ from evaluation.ablation import (AblationRow, CachedFrame, ReplayFrame, default_
 
 __all__ = ["FrameResult", "SequenceResult", "EvalInputError", "load_sequences", "load_pipeline_parts",
            "ground_truth_3d",
-           "run_sequences", "compute_metrics", "ablation_metrics", "run_eval", "THESIS", "MODULES"]
+           "run_sequences", "compute_metrics", "ablation_metrics", "preset_overrides", "run_eval", "THESIS", "MODULES"]
 
 log = logging.getLogger(__name__)
 
@@ -609,7 +609,7 @@ def _input_summary(results: Sequence[SequenceResult], skipped: Sequence[Mapping[
             "pipeline_skips": dict(skips)}
 
 
-def _preset_overrides(name: str) -> Dict[str, Any]:
+def preset_overrides(name: str) -> Dict[str, Any]:
     """``runtime.tracker`` of a tracker preset file, as ablation overrides (every field but ``per_class``)."""
     import configs
 
@@ -643,7 +643,7 @@ def run_eval(conf: Any) -> Dict[str, Any]:
         "input": _input_summary(results, skipped),
     }
     metrics.update(compute_metrics(results, runtime_cfg))
-    rows = default_rows() + [AblationRow(f"tracker preset {n}", tracker=_preset_overrides(n), group="tracker preset")
+    rows = default_rows() + [AblationRow(f"tracker preset {n}", tracker=preset_overrides(n), group="tracker preset")
                              for n in ev.tracker_presets]
     metrics["ablation"] = (ablation_metrics(results, runtime_cfg, rows, camera_gap_lidar_only=ev.camera_gap_lidar_only)
                            if ev.ablation and _labelled(results) else None)

@@ -35,7 +35,7 @@ import configs
 from evaluation._frames import nan_to_none
 from evaluation.ablation import AblationRow
 from evaluation.report import fmt
-from evaluation.run_eval import (EvalInputError, _preset_overrides, ablation_metrics, load_pipeline_parts,
+from evaluation.run_eval import (EvalInputError, preset_overrides, ablation_metrics, load_pipeline_parts,
                                  load_sequences, run_sequences)
 from runtime.config import load_runtime_config
 from runtime.tracker import TrackerParams, params_from_config
@@ -92,7 +92,7 @@ def expand_grid(axes: Mapping[str, Sequence[Any]]) -> List[Setting]:
 def _row(setting: Setting) -> AblationRow:
     """The :class:`evaluation.ablation.AblationRow` of a setting: fused detections, ``runtime.tracker`` overrides."""
     over = {k: v for k, v in setting.items() if k != "preset"}
-    tracker = {**_preset_overrides(setting["preset"]), **over} if "preset" in setting else over
+    tracker = {**preset_overrides(setting["preset"]), **over} if "preset" in setting else over
     return AblationRow(_name(setting), tracker=tracker, group="sim tracker sweep")
 
 
