@@ -25,7 +25,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from runtime.iou import iou_3d
+from runtime.iou import iou_3d, pair_overlap
 
 __all__ = ["PARAMS", "GROUPS", "pair_errors", "summarise_errors", "main"]
 
@@ -84,7 +84,7 @@ def summarise_errors(gt: np.ndarray, iou: np.ndarray, errors: np.ndarray) -> Dic
         fixed = e.copy()
         fixed[:, list(cols)] = 0.0
         p = g + fixed
-        removed[name] = float(np.mean([iou_3d(g[k:k + 1], p[k:k + 1])[0, 0] >= GOOD_IOU for k in range(len(g))]))
+        removed[name] = float(np.mean(pair_overlap("iou_3d", g, p) >= GOOD_IOU))
     out["iou3d>=0.5_with_group_removed"] = removed
     return out
 

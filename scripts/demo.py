@@ -72,8 +72,9 @@ _ECHO = re.compile(r"\] - step (\d+)/\d+|eval at step|final metrics|Error|Traceb
 _ECHO_EVERY = 200
 
 
-def _pump(proc: subprocess.Popen, fh: Any, tag: str) -> None:
-    """Copy ``proc``'s output to ``fh``; echo its progress lines to the console, prefixed ``tag``."""
+def _pump(proc: subprocess.Popen, fh: Any, tag: str, t0: float, walls: Dict[int, float], i: int) -> None:
+    """Copy ``proc``'s output to ``fh`` (progress lines also to the console, prefixed ``tag``), wait for it and
+    record its wall time since ``t0`` in ``walls[i]``."""
     assert proc.stdout is not None
     for line in proc.stdout:
         fh.write(line)
@@ -81,6 +82,8 @@ def _pump(proc: subprocess.Popen, fh: Any, tag: str) -> None:
         m = _ECHO.search(line)
         if m and (m.group(1) is None or int(m.group(1)) % _ECHO_EVERY == 0):
             log.info("  %s%s", tag, line.rstrip()[:160])
+    proc.wait()
+    walls[i] = round(time.perf_counter() - t0, 1)
 
 
 def _run_many(jobs: List[tuple[List[str], Path]]) -> List[Dict[str, Any]]:
@@ -90,24 +93,14 @@ def _run_many(jobs: List[tuple[List[str], Path]]) -> List[Dict[str, Any]]:
     t0 = time.perf_counter()
     procs, files, threads, walls = [], [], [], {}
     try:
-        for cmd, log_file in jobs:
+        for i, (cmd, log_file) in enumerate(jobs):
             log.info("$ %s", " ".join(cmd))
-            fh = open(log_file, "w")
-            files.append(fh)
-            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                    bufsize=1)
-            procs.append(proc)
+            files.append(open(log_file, "w"))
+            procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                          bufsize=1))
             tag = f"[{log_file.stem}] " if len(jobs) > 1 else ""
-            th = threading.Thread(target=_pump, args=(proc, fh, tag), daemon=True)
-            th.start()
-            threads.append(th)
-        pending = set(range(len(procs)))
-        while pending:
-            for i in sorted(pending):
-                if procs[i].poll() is not None:
-                    walls[i] = round(time.perf_counter() - t0, 1)
-                    pending.discard(i)
-            time.sleep(0.2)
+            threads.append(threading.Thread(target=_pump, args=(procs[-1], files[-1], tag, t0, walls, i), daemon=True))
+            threads[-1].start()
         for th in threads:
             th.join()
     finally:

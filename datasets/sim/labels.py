@@ -5,10 +5,10 @@ Definitions (also in docs/sim.md):
 * **3D box** (LiDAR frame, project convention ``(x, y, z, l, w, h, yaw)``): yaw is the person's heading
   (body facing, smoothed walking direction; chair direction for sitters). In the person's heading frame ``l``/
   ``w`` are the extents of every mesh vertex (body and carried object) along/across the heading, grown by
-  ``LabelConfig.box_pad`` per side: with ``box_style: envelope`` (the default) over the person's whole gait cycle
-  at full amplitude (and this frame's pose), so a standing or walking person keeps one size along the track, as
-  KITTI's annotators draw pedestrians; with ``tight``, this frame's pose only (``l`` then follows the stride); vertically the box spans floor to stature, ``[0, H]`` in the world (the
-  posed mesh always lies in ``[foot_clearance, H]``); sitting people span floor to their highest vertex + pad.
+  ``LabelConfig.box_pad`` per side: with ``box_style: tight`` (the default) of this frame's pose (``l`` follows
+  the stride); with ``envelope``, of the person's whole gait cycle at full amplitude and this frame's pose, so a
+  standing or walking person keeps one size along the track, as KITTI's annotators draw pedestrians. Vertically
+  the box spans floor to stature, ``[0, H]`` in the world (the posed mesh always lies in ``[foot_clearance, H]``); sitting people span floor to their highest vertex + pad.
   Since the mesh is a union of convex parts whose vertices are inside the box, every surface point is too.
 * **num_points**: returned LiDAR points whose ray hit that person's geometry.
 * **3D occlusion**: ``1 - visible / unoccluded`` LiDAR rays (noise-free, before dropout), where unoccluded rays
