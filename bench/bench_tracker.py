@@ -126,14 +126,15 @@ def bench_workload(result: dict[str, Any], tag: str, data: dict[str, Frames], re
 def option_presets() -> dict[str, Any]:
     """The presets with options beyond AB3DMOT (``kitti_ped``, ``robot``), and ``all_options``: ``ab3dmot``
     with every option on (``kitti_ped``'s noise and lost pool, Mahalanobis association, two-stage association,
-    score-aware confirmation, a birth score)."""
+    score-aware confirmation, a birth score, the centre-distance fallback and birth suppression)."""
     import configs
     from runtime.tracker import params_from_config
 
     out = {n: params_from_config(configs.tracker_preset(n)) for n in ("kitti_ped", "robot")}
     kp = out["kitti_ped"]["*"]
     out["all_options"] = {"*": kp.replace(metric="mahalanobis_3d", iou_threshold=11.0, two_stage_score=2.0,
-                                          n_init=3, confirm_score=2.0, birth_score=0.0)}
+                                          n_init=3, confirm_score=2.0, birth_score=0.0, fallback_dist_m=0.5,
+                                          birth_min_dist_m=0.3)}
     return out
 
 

@@ -5,7 +5,8 @@
 Rows: the presets ``ab3dmot``, ``thesis`` and ``kitti_ped`` (``configs/runtime/tracker/``), then ``ab3dmot`` with
 one option switched on: the Kalman noise of ``kitti_ped`` (fitted), Mahalanobis association (with AB3DMOT's
 noise, and with the fitted noise), two-stage association, score-aware confirmation (with ``n_init`` 3), a
-birth score, the lost-track pool. Columns: sAMOTA, AMOTA, MOTA, MOTP, IDS, FRAG, FP, FN at 3D IoU 0.25, 3D IoU
+birth score, the lost-track pool, the centre-distance fallback (0.5 m) and birth suppression (0.3 m, the
+robot preset's value). Columns: sAMOTA, AMOTA, MOTA, MOTP, IDS, FRAG, FP, FN at 3D IoU 0.25, 3D IoU
 0.5 and 2D IoU 0.5 (:mod:`evaluation.kitti_tracking`). The option values are those of ``kitti_ped`` where it
 has them, otherwise fixed here (logit-valued PointRCNN scores: 2.0 is about the 70th percentile).
 """
@@ -41,6 +42,8 @@ def ablation_settings() -> Dict[str, Any]:
         "ab3dmot + n_init 3 + confirm_score 2.0": ab.replace(n_init=3, confirm_score=2.0),
         "ab3dmot + birth_score 0.0": ab.replace(birth_score=0.0),
         "ab3dmot + lost pool": ab.replace(**lost),
+        "ab3dmot + centre fallback 0.5 m": ab.replace(fallback_dist_m=0.5),
+        "ab3dmot + birth_min_dist 0.3 m": ab.replace(birth_min_dist_m=0.3),
     })
     return {k: (v if isinstance(v, Mapping) else {"*": v}) for k, v in rows.items()}
 

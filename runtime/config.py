@@ -180,6 +180,8 @@ class TrackerClassConfig:
     noise_r: Optional[List[float]] = None
     max_age_s: Optional[float] = None
     reset_gap_s: Optional[float] = None
+    fallback_dist_m: Optional[float] = None
+    birth_min_dist_m: Optional[float] = None
 
 
 def _check_tracker(k: str, t: Any) -> None:
@@ -198,7 +200,8 @@ def _check_tracker(k: str, t: Any) -> None:
         check_range(f"{k}.iou_threshold", t.iou_threshold, -1.0 if t.metric.startswith("giou") else 0.0, 1.0)
     else:
         check_range(f"{k}.iou_threshold", t.iou_threshold, 0.0, lo_open=True)
-    for n in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s"):
+    for n in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s", "fallback_dist_m",
+              "birth_min_dist_m"):
         check_range(f"{k}.{n}", getattr(t, n), 0.0)
     if t.max_age_s is not None:
         check_range(f"{k}.max_age_s", t.max_age_s, 0.0, lo_open=True)
@@ -270,6 +273,14 @@ class TrackerConfig:
     #: A gap between two sweeps longer than this (s) drops every track (ids continue), with a warning, and the
     #: tracker starts over (its first ``n_init`` sweeps report every track, as AB3DMOT's start); 0: never.
     reset_gap_s: float = 2.0
+    #: Centre-distance fallback: after the main association, the detections and the active tracks it left
+    #: unmatched are matched by BEV centre distance within this gate (m; Hungarian). A person's box changes shape
+    #: and heading between sweeps (gait, yaw noise), so its IoU with the prediction can miss the gate while its
+    #: centre is where the track expects it; 0: off.
+    fallback_dist_m: float = 0.0
+    #: Birth suppression: an unmatched detection whose BEV centre is within this distance (m) of an active
+    #: track's does not start a track (it is a second box of a person already tracked); 0: off.
+    birth_min_dist_m: float = 0.0
     #: Per-class overrides, e.g. ``{Pedestrian: {n_term: 5}}``; classes not listed use the fields above.
     per_class: Dict[str, TrackerClassConfig] = field(default_factory=dict)
 
@@ -287,7 +298,7 @@ class TrackerConfig:
 _TRACKER_CLASS_FIELDS = ("n_init", "n_term", "iou_threshold", "metric", "matcher", "mode", "kalman",
                          "orientation_flip", "dt_nominal", "confirm_score", "two_stage_score", "birth_score",
                          "lost_max_age_s", "lost_gate_m", "lost_gate_speed", "noise_p0", "noise_q", "noise_r",
-                         "max_age_s", "reset_gap_s")
+                         "max_age_s", "reset_gap_s", "fallback_dist_m", "birth_min_dist_m")
 
 
 @dataclass

@@ -154,9 +154,18 @@ class BatchedKalman:
     def __post_init__(self) -> None:
         self.p0, self.q_nominal, self.r = noise_matrices(self.noise, self.mode, self.dt_nominal)  # checks mode
         self.dim, self.meas_dim, self.yaw_index, self._pos, self._vel = _LAYOUT[self.mode]
+        self._pv_rows = np.arange(self._pos.start, self._pos.stop)  # (position, velocity) entries of F
+        self._pv_cols = np.arange(self._vel.start, self._vel.stop)
+        # With diagonal P0, Q and R, F couples each position only with its own velocity, so the measured block of
+        # every P (and S = H P H^T + R) stays exactly diagonal: S^-1 is 1 / diag(S), bit for bit what a general
+        # inverse gives for a diagonal matrix, without LAPACK's per-call cost.
+        self._diagonal_s = all(np.count_nonzero(m - np.diag(np.diag(m))) == 0
+                               for m in (self.p0, self.q_nominal, self.r))
+        self._r_diag = np.diag(self.r).copy()
+        self._meas = np.arange(self.meas_dim)
         self.x = np.zeros((0, self.dim))
         self.P = np.zeros((0, self.dim, self.dim))
-        self._cached_dt: float | None = None
+        self._by_dt: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # dt -> (F, F^T, Q)
 
     def __len__(self) -> int:
         return len(self.x)
@@ -164,8 +173,7 @@ class BatchedKalman:
     def transition(self, dt: float) -> np.ndarray:
         """``F(dt)``, ``(D, D)``: identity with ``dt`` (s) at (position, velocity)."""
         F = np.eye(self.dim)
-        p, v = self._pos, self._vel
-        F[range(p.start, p.stop), range(v.start, v.stop)] = dt
+        F[self._pv_rows, self._pv_cols] = dt
         return F
 
     def initiate(self, z: np.ndarray) -> None:
@@ -192,15 +200,37 @@ class BatchedKalman:
             raise ValueError(f"dt={dt!r}: expected a finite time step >= 0 s")
         if len(self.x) == 0 or dt == 0.0:
             return
-        if dt != self._cached_dt:  # F and Q depend on dt only; sweeps usually come at one rate
+        mats = self._by_dt.get(dt)
+        if mats is None:  # F and Q depend on dt only; sweeps come at one rate, timestamps differ by rounding
+            if len(self._by_dt) >= 8:
+                self._by_dt.clear()
             F = self.transition(dt)
-            self._F, self._Ft, self._Q = F, F.T.copy(), self.q_nominal * (dt / self.dt_nominal)
-            self._cached_dt = dt
-        self.x = self.x @ self._Ft
-        self.P = self._F @ self.P @ self._Ft + self._Q
+            mats = self._by_dt[dt] = (F, F.T.copy(), self.q_nominal * (dt / self.dt_nominal))
+        F, Ft, Q = mats
+        self.x = self.x @ Ft
+        self.P = F @ self.P @ Ft + Q
 
-    def update(self, idx: np.ndarray, z: np.ndarray) -> None:
-        """Correct tracks ``idx (K,)`` with measurements ``z (K, M)``.
+    def innovation_inv(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """``S^-1 = (H P H^T + R)^-1`` of the tracks ``idx`` (None: all), from the current ``P``: ``(K, M)``, the
+        diagonal, when :attr:`diagonal_s` (diagonal noise: S is exactly diagonal), else ``(K, M, M)``."""
+        return self._s_inv(self.P if idx is None else self.P[idx])
+
+    @property
+    def diagonal_s(self) -> bool:
+        """True when every ``S`` is diagonal (diagonal P0, Q and R), and :meth:`innovation_inv` gives diagonals."""
+        return self._diagonal_s
+
+    def _s_inv(self, P: np.ndarray) -> np.ndarray:
+        """``(H P H^T + R)^-1`` of the covariances ``P (K, D, D)`` (see :meth:`innovation_inv`)."""
+        if not self._diagonal_s:
+            m = self.meas_dim
+            return np.linalg.inv(P[:, :m, :m] + self.r)
+        i = self._meas
+        return 1.0 / (P[:, i, i] + self._r_diag)
+
+    def update(self, idx: np.ndarray, z: np.ndarray, s_inv: np.ndarray | None = None) -> None:
+        """Correct tracks ``idx (K,)`` with measurements ``z (K, M)`` (``s_inv``: their :meth:`innovation_inv`,
+        when the caller already has it from this ``P``).
 
         ``z`` is used as given: the innovation is ``z - H x`` without angle wrapping, so the caller makes the
         yaw of ``z`` consistent with the predicted yaw first (orientation correction, see
@@ -211,7 +241,10 @@ class BatchedKalman:
             return
         m = self.meas_dim
         x, P = self.x[idx], self.P[idx]
-        gain = P[:, :, :m] @ np.linalg.inv(P[:, :m, :m] + self.r)  # K = P H^T S^-1, (K, D, M)
+        if s_inv is None:
+            s_inv = self._s_inv(P)
+        # K = P H^T S^-1, (K, D, M); with a diagonal S the product is a column scaling (the same numbers)
+        gain = P[:, :, :m] * s_inv[:, None, :] if s_inv.ndim == 2 else P[:, :, :m] @ s_inv
         x += (gain @ (z - x[:, :m])[:, :, None])[:, :, 0]
         P -= gain @ P[:, :m, :]  # (I - K H) P = P - K (H P)
         x[:, self.yaw_index] = wrap_angle(x[:, self.yaw_index])

@@ -37,6 +37,7 @@ def test_presets_have_every_option_off_and_equal_the_schema_defaults() -> None:
     assert thesis.to_dict() == {k: v for k, v in dataclasses.asdict(TrackerConfig()).items() if k != "per_class"}
     for p in (thesis, TrackerParams.ab3dmot_pedestrian()):
         assert (p.confirm_score, p.two_stage_score, p.birth_score, p.lost_max_age_s) == (None, None, None, 0.0)
+        assert (p.fallback_dist_m, p.birth_min_dist_m) == (0.0, 0.0)
         assert p.noise() is NOISE_PRESETS[p.kalman]
 
 
@@ -164,6 +165,33 @@ def test_birth_score_keeps_low_score_detections_from_starting_tracks() -> None:
     assert tr.num_tracks == 1
     out = tr.step(np.stack([ped_box(2.1, 0)]), [0.3], 0.1)  # a low-score detection still updates a track
     assert len(out) == 1 and out["hits"][0] == 2
+
+
+def test_birth_suppression_keeps_a_second_box_of_a_tracked_person_from_starting_a_track() -> None:
+    """A second box 0.1 m from a tracked person (another yaw: the IoU gate fails) starts no track with
+    ``birth_min_dist_m`` 0.3; a person 1 m away still does; without the option the second box is a new track."""
+    def run(radius: float) -> Tracker:
+        tr = Tracker(TrackerParams.thesis(n_init=1, birth_min_dist_m=radius))
+        tr.step(ped_box(2.0, 0.0)[None], [0.9], 0.0)
+        dets = np.stack([ped_box(2.0, 0.0), ped_box(2.1, 0.0, yaw=np.pi / 2), ped_box(3.0, 0.0)])
+        tr.step(dets, [0.9, 0.8, 0.9], 0.1)
+        return tr
+    assert run(0.3).num_tracks == 2
+    assert run(0.0).num_tracks == 3
+
+
+def test_centre_fallback_keeps_the_id_when_the_box_turns() -> None:
+    """A thin box that turns by 90 deg fails the IoU gate at the same centre: the centre-distance fallback
+    matches it to the track (same id); without it a new track is started."""
+    thin = np.array([2.0, 0.0, -0.8, 1.0, 0.2, 1.7, 0.0])
+    turned = thin.copy()
+    turned[6] = np.pi / 2
+    for gate, same in ((0.5, True), (0.0, False)):
+        tr = Tracker(TrackerParams.thesis(n_init=1, fallback_dist_m=gate))
+        a = tr.step(thin[None], [0.9], 0.0)
+        b = tr.step(turned[None], [0.9], 0.1)
+        assert (b["id"][-1] == a["id"][0]) == same
+        assert tr.num_tracks == (1 if same else 2)
 
 
 # ------------------------------------------------------------------------------------------- Mahalanobis

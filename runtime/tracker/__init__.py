@@ -183,7 +183,7 @@ class Tracker:
         elif len(b):
             names, inv = np.unique(cls_arr, return_inverse=True)
             for k, name in enumerate(names.tolist()):
-                groups[name] = np.flatnonzero(inv == k)
+                groups[name] = (inv == k).nonzero()[0]
         for name in list(groups):
             if name not in self._classes:
                 params = self._params_for(name)
@@ -207,7 +207,7 @@ class Tracker:
                 mask = ct.report_mask(self.frame_count, t - self._t_start)
                 if include_lost:
                     mask |= ct.lost_mask()
-                if mask.any():
+                if np.count_nonzero(mask) > 0:
                     outputs.append(self._records(name, ct, mask))
                 ct.remove_dead(t)
         if not outputs:

@@ -100,9 +100,11 @@ def match(sim: np.ndarray, threshold: float, matcher: str) -> np.ndarray:
     raise ValueError(f"unknown matcher {matcher!r}")
 
 
-def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray, yaw_index: int) -> np.ndarray:
+def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray | None, yaw_index: int,
+                s_inv: np.ndarray | None = None) -> np.ndarray:
     """Mahalanobis distance ``(N, T)`` of measurements ``z (N, M)`` from predicted measurements ``z_pred (T, M)``
-    under innovation covariances ``S (T, M, M)`` (``H P H^T + R``).
+    under innovation covariances ``S (T, M, M)`` (``H P H^T + R``; or give their inverses ``s_inv``: ``(T, M, M)``,
+    or ``(T, M)`` the diagonals of diagonal ones).
 
     The yaw innovation (column ``yaw_index``) is taken modulo pi, within [-pi/2, pi/2], as the orientation
     correction does before an update, so a detection facing backwards is as close as one facing forwards.
@@ -112,8 +114,12 @@ def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray, yaw_index: int
         return np.zeros((N, T))
     y = z[:, None, :] - z_pred[None, :, :]  # (N, T, M)
     y[..., yaw_index] = wrap_angle(2.0 * y[..., yaw_index]) / 2.0
-    s_inv = np.linalg.inv(S)  # (T, M, M)
-    d2 = np.einsum("ntm,tmk,ntk->nt", y, s_inv, y)
+    if s_inv is None:
+        s_inv = np.linalg.inv(S)  # (T, M, M)
+    if s_inv.ndim == 2:
+        d2 = (y * y * s_inv[None]).sum(axis=2)
+    else:
+        d2 = np.einsum("ntm,tmk,ntk->nt", y, s_inv, y)
     return np.sqrt(np.maximum(d2, 0.0))
 
 
@@ -126,7 +132,7 @@ def _greedy(sim: np.ndarray, threshold: float, high: np.ndarray | None = None) -
     high rows first and then the others (on the columns still free), are match() on each sub-matrix."""
     t = sim.shape[1]
     values = sim.ravel()
-    flat = np.flatnonzero(values >= threshold)
+    flat = (values >= threshold).nonzero()[0]
     if len(flat) > 1:
         flat = flat[np.argsort(-values[flat], kind="stable")]
     pairs = [divmod(f, t) for f in flat.tolist()]
@@ -151,12 +157,13 @@ def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.nd
     """
     if matcher == "greedy" and sim.size:
         return _greedy(sim, threshold, high)
-    hi, lo = np.flatnonzero(high), np.flatnonzero(~high)
+    high = np.asarray(high, bool)
+    hi, lo = high.nonzero()[0], (~high).nonzero()[0]
     m1 = match(sim[hi], threshold, matcher)
     m1[:, 0] = hi[m1[:, 0]]
     free = np.ones(sim.shape[1], bool)
     free[m1[:, 1]] = False
-    tf = np.flatnonzero(free)
+    tf = free.nonzero()[0]
     m2 = match(sim[np.ix_(lo, tf)], threshold, matcher)
     m2 = np.stack([lo[m2[:, 0]], tf[m2[:, 1]]], axis=1).astype(np.int64).reshape(-1, 2)
     return np.concatenate([m1, m2])

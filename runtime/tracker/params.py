@@ -68,6 +68,10 @@ class TrackerParams:
             step rule and the time rule agree exactly).
         reset_gap_s: a gap between two sweeps longer than this (s) drops every track (ids continue) with a
             warning, and the tracker starts over (AB3DMOT's start rule for the next ``n_init`` sweeps); 0: never.
+        fallback_dist_m: after the main association, the detections and active tracks it left unmatched are
+            matched by BEV centre distance within this gate (m); 0: off.
+        birth_min_dist_m: an unmatched detection whose BEV centre is within this distance (m) of an active
+            track's does not start a track (a second box of a person already tracked); 0: off.
     """
 
     n_init: int
@@ -90,6 +94,8 @@ class TrackerParams:
     noise_r: Optional[tuple]
     max_age_s: Optional[float]
     reset_gap_s: float
+    fallback_dist_m: float
+    birth_min_dist_m: float
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -121,7 +127,8 @@ class TrackerParams:
         if self.max_age_s is not None and not (isinstance(self.max_age_s, (int, float)) and self.max_age_s > 0
                                                 and math.isfinite(self.max_age_s)):
             raise bad("max_age_s", "expected seconds > 0 or None")
-        for name in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s"):
+        for name in ("lost_max_age_s", "lost_gate_m", "lost_gate_speed", "reset_gap_s", "fallback_dist_m",
+                     "birth_min_dist_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise bad(name, "expected a finite value >= 0")
@@ -192,7 +199,7 @@ class TrackerParams:
     def _published(cls, **fields: Any) -> "TrackerParams":
         off = dict(confirm_score=None, two_stage_score=None, birth_score=None, lost_max_age_s=0.0,
                    lost_gate_m=1.0, lost_gate_speed=1.0, noise_p0=None, noise_q=None, noise_r=None,
-                   max_age_s=None, reset_gap_s=2.0)
+                   max_age_s=None, reset_gap_s=2.0, fallback_dist_m=0.0, birth_min_dist_m=0.0)
         return cls(**{**off, **fields})
 
     @classmethod

@@ -50,6 +50,7 @@ class ClassTracks:
         self.max_age = params.max_age + _TIME_TOL
         self.t = -np.inf  # time of the current step (s)
         self._lost = np.zeros(0, bool)  # lost_mask() of the state as the last step left it (see step())
+        self._s_inv: tuple[np.ndarray | None, np.ndarray] | None = None  # (rows, S^-1) of this step's association
 
     def __len__(self) -> int:
         return len(self.meta)
@@ -84,12 +85,14 @@ class ClassTracks:
         between."""
         lost = self._lost
         self.t = t
+        self._s_inv = None
         T = len(self.meta)
         if T:
             self.kf.predict(dt)
             self.meta[:, self.AGE:self.TSU + 1] += 1
         if len(dets):
-            next_id = self._match_and_update(dets, scores, t, next_id, lost if T and lost.any() else None)
+            any_lost = T > 0 and np.count_nonzero(lost) > 0
+            next_id = self._match_and_update(dets, scores, t, next_id, lost if any_lost else None)
         self._lost = self.lost_mask()
         return next_id
 
@@ -97,15 +100,21 @@ class ClassTracks:
                           lost: np.ndarray | None) -> int:
         """Associate the detections ``dets (N >= 1, 7)`` with the active tracks (``lost``: the lost pool's mask
         before this step, None when it is empty), recover lost tracks, update, birth; returns the next free id."""
-        active = None if lost is None else np.flatnonzero(~lost)  # None: every track
+        active = None if lost is None else (~lost).nonzero()[0]  # None: every track
         if len(self.meta) and (active is None or len(active)):
             matches = self._associate(dets, scores, active)
         else:
             matches = _EMPTY_PAIRS
         unmatched = np.ones(len(dets), bool)
         unmatched[matches[:, 0]] = False
-        if lost is not None and self.p.lost_max_age_s > 0 and unmatched.any():
-            rec = self._recover(dets, np.flatnonzero(unmatched), active, np.flatnonzero(lost), t)
+        n_active = len(self.meta) if active is None else len(active)
+        if self.p.fallback_dist_m > 0 and len(matches) < n_active and np.count_nonzero(unmatched) > 0:
+            extra = self._fallback(dets, unmatched.nonzero()[0], active, matches[:, 1])
+            if len(extra):
+                matches = np.concatenate([matches, extra])
+                unmatched[extra[:, 0]] = False
+        if lost is not None and self.p.lost_max_age_s > 0 and np.count_nonzero(unmatched) > 0:
+            rec = self._recover(dets, unmatched.nonzero()[0], active, lost.nonzero()[0], t)
             if len(rec):
                 matches = np.concatenate([matches, rec])
                 unmatched[rec[:, 0]] = False
@@ -113,7 +122,9 @@ class ClassTracks:
             self._update(matches[:, 1], dets[matches[:, 0]], scores[matches[:, 0]], t)
         if self.p.birth_score is not None:
             unmatched &= scores >= self.p.birth_score
-        if unmatched.any():
+        if self.p.birth_min_dist_m > 0 and np.count_nonzero(unmatched) > 0 and len(self.meta):
+            unmatched[unmatched] = ~self._near_active(dets[unmatched], active)
+        if np.count_nonzero(unmatched) > 0:
             next_id = self._birth(dets[unmatched], scores[unmatched], t, next_id)
         return next_id
 
@@ -122,9 +133,10 @@ class ClassTracks:
         p = self.p
         if p.metric.startswith("mahalanobis"):
             m, kf = self.kf.meas_dim, self.kf
-            S = (kf.P[:, :m, :m] if rows is None else kf.P[rows, :m, :m]) + kf.r
+            s_inv = kf.innovation_inv(rows)
+            self._s_inv = (rows, s_inv)  # P is unchanged until the update: it reuses these
             z_pred = kf.x[:, :m] if rows is None else kf.x[rows, :m]
-            sim = -mahalanobis(dets[:, self.meas_idx], z_pred, S, self.yaw)
+            sim = -mahalanobis(dets[:, self.meas_idx], z_pred, None, self.yaw, s_inv)
         else:
             trks = self.boxes()
             sim = similarity(p.metric, dets, trks if rows is None else trks[rows], self.gate)
@@ -135,6 +147,37 @@ class ClassTracks:
         if rows is not None:
             pairs[:, 1] = rows[pairs[:, 1]]
         return pairs
+
+    def _fallback(self, dets: np.ndarray, free: np.ndarray, active: np.ndarray | None,
+                  taken: np.ndarray) -> np.ndarray:
+        """Second chance for the detections ``free`` that the main association left: optimal assignment by BEV
+        centre distance to the active tracks it left unmatched (``taken``: the matched rows), within
+        ``fallback_dist_m`` -> ``(K, 2)`` [detection, track row] pairs. A pedestrian's box changes shape and
+        heading from sweep to sweep (gait, yaw noise) so that its IoU with the prediction can fail the gate while
+        its centre is where the track expects it."""
+        free_rows = np.ones(len(self.meta), bool) if active is None else np.zeros(len(self.meta), bool)
+        if active is not None:
+            free_rows[active] = True
+        free_rows[taken] = False
+        rows = free_rows.nonzero()[0]
+        d = dets[free, None, :2] - self.kf.x[None, rows, :2]
+        d2 = (d * d).sum(axis=2)
+        gate = self.p.fallback_dist_m
+        if not np.count_nonzero(d2 <= gate * gate):
+            return _EMPTY_PAIRS
+        pairs = match_within_gates(np.sqrt(d2), np.full(len(rows), gate))
+        if len(pairs) == 0:
+            return _EMPTY_PAIRS
+        return np.stack([free[pairs[:, 0]], rows[pairs[:, 1]]], axis=1)
+
+    def _near_active(self, dets: np.ndarray, active: np.ndarray | None) -> np.ndarray:
+        """``(n,)`` True where a detection's BEV centre is within ``birth_min_dist_m`` of an active track's (after
+        this step's updates): a second box of a person already tracked, which must not start a duplicate track."""
+        x = self.kf.x[:, :2] if active is None else self.kf.x[active, :2]
+        if len(x) == 0:
+            return np.zeros(len(dets), bool)
+        d = dets[:, None, :2] - x[None, :, :]
+        return ((d * d).sum(axis=2) < self.p.birth_min_dist_m ** 2).any(axis=1)
 
     def _recover(self, dets: np.ndarray, free: np.ndarray, active: np.ndarray, lost: np.ndarray,
                  t: float) -> np.ndarray:
@@ -169,7 +212,7 @@ class ClassTracks:
         obs = wrap_angle(z[:, yaw_k])
         turn = wrap_angle(obs - pred)
         flip = np.abs(turn) > np.pi / 2
-        if flip.any():
+        if np.count_nonzero(flip) > 0:
             if p.orientation_flip == "detection":
                 obs = np.where(flip, obs + np.pi, obs)
             else:  # AB3DMOT: the track's predicted yaw turns by pi
@@ -177,7 +220,7 @@ class ClassTracks:
                 self.kf.x[ti, yaw_k] = pred
             turn = wrap_angle(obs - pred)
         z[:, yaw_k] = pred + turn  # innovation within [-pi/2, pi/2]
-        self.kf.update(ti, z)
+        self.kf.update(ti, z, self._cached_s_inv(ti))
         meta = self.meta
         meta[ti, self.HITS] += 1
         meta[ti, self.TSU] = 0
@@ -187,6 +230,19 @@ class ClassTracks:
         self.extra[ti, self.T_UPDATE] = t
         if self.is_2d:
             self.extra[ti, 1:3] += (md[:, [2, 5]] - self.extra[ti, 1:3]) / meta[ti, 1:2]
+
+    def _cached_s_inv(self, ti: np.ndarray) -> np.ndarray | None:
+        """The association's ``S^-1`` of the tracks ``ti`` (Mahalanobis association, this step), None when it did
+        not compute them all (another metric, or a recovered lost track)."""
+        if self._s_inv is None:
+            return None
+        rows, s_inv = self._s_inv
+        if rows is None:
+            return s_inv[ti]
+        pos = np.full(len(self.meta), -1)
+        pos[rows] = np.arange(len(rows))
+        k = pos[ti]
+        return None if (k < 0).any() else s_inv[k]
 
     def _birth(self, nd: np.ndarray, ns: np.ndarray, t: float, next_id: int) -> int:
         """Start one tentative track per detection ``nd (n, 7)``; returns the next free id."""
@@ -223,11 +279,11 @@ class ClassTracks:
         """Delete the tracks that missed ``n_term`` consecutive steps and, with a lost pool, whose last match is
         more than ``lost_max_age_s`` seconds before ``t`` (the step's time). Call after :meth:`step`."""
         dead = self._lost
-        if not dead.any():
+        if np.count_nonzero(dead) == 0:
             return
         if self.p.lost_max_age_s > 0:
             dead = dead & (t - self.extra[:, self.T_UPDATE] > self.p.lost_max_age_s)
-            if not dead.any():
+            if np.count_nonzero(dead) == 0:
                 return
         alive = ~dead
         self.kf.keep(alive)

@@ -15,6 +15,15 @@
 # iou_threshold=-0.2,0.0,0.2 two_stage_score=null,0.6 lost_gate_m=0.3,0.5` (and n_init, n_term, lost_max_age_s,
 # Mahalanobis gates): sAMOTA 53.2 vs thesis 49.3, recall 0.851 vs 0.801, HOTA 26.1 vs 19.1, IDS 135 vs 131
 # (the old robot setting: 52.2, 0.859, 25.9, IDS 146). No setting halved the thesis preset's ID switches.
+# Birth suppression added 2026-12-18 (issue 16's ID switches): of the val split's ID switches, 107 of 130
+# (thesis preset) were a second, fresh track on a person already tracked (median 0.07 m from the old track's
+# centre: a second box of the same person, LiDAR and camera or two yaws), which then took the person over.
+# No birth within 0.3 m of an active track: `python -m evaluation.sim_tracker_sweep --export-dir
+# outputs/final_export_f1 -o dataset=robot -o dataset.root=data_cache/sim/102617f9c36b preset=thesis,robot
+# birth_min_dist_m=0.0,0.2,0.3,0.4 fallback_dist_m=0.0,0.5`: val sAMOTA 56.71 vs thesis 49.25, IDS 11 vs 131,
+# recall 0.849 vs 0.801, precision 0.834 vs 0.757, HOTA 29.9 vs 19.1 (0.2 and 0.4 m: sAMOTA within 0.03, IDS
+# 15 and 11; the centre-distance fallback of 0.5 m raised IDS to 20 and is left off).
+birth_min_dist_m: 0.3
 metric: giou_3d
 iou_threshold: 0.0
 two_stage_score: 0.6
