@@ -18,8 +18,11 @@ the robot many more, and there the per-pair cost of the reference grows with det
 
 Reported: frames per second, the best of ``--repeats`` runs, by CPU time of the process (``*_fps``; robust to
 other processes time-slicing a shared machine) and by wall clock (``*_wall_fps``); the process is pinned to one
-CPU and BLAS/OpenMP limited to one thread before numpy is imported. AB3DMOT's paper reports 119-437 FPS for its
-pedestrian runs (KITTI, its own hardware).
+CPU and BLAS/OpenMP limited to one thread before numpy is imported. Speed-ups (``*_speedup_vs_ref*``) are the
+median over ``--ref-repeats`` rounds of (reference CPU time / our best of the round), each round one reference
+run and then ours, back to back (:func:`paired_runs`): the shared machine's speed drifts over minutes, and a ratio
+of two bests taken minutes apart moved by +-30 %. AB3DMOT's paper reports 119-437 FPS for its pedestrian runs
+(KITTI, its own hardware).
 """
 from __future__ import annotations
 
@@ -94,15 +97,31 @@ def run_all(make: Callable[[], Any], step: str, data: dict[str, Frames]) -> tupl
     return cpu, wall, ids
 
 
+def paired_runs(make_ours: Callable[[], Any], make_ref: Callable[[], Any], data: dict[str, Frames], rounds: int,
+                inner: int) -> tuple[list, list, float]:
+    """``rounds`` rounds, each the reference once and then ours ``inner`` times, back to back, so that both sides
+    of a ratio share the machine's state (this shared VM's speed drifts by +-30 % over minutes). Returns (our
+    runs, the reference's runs, the median over rounds of reference CPU time / our best CPU time of the round)."""
+    ours, ref, ratios = [], [], []
+    for _ in range(max(1, rounds)):
+        r = run_all(make_ref, "update", data)
+        o = [run_all(make_ours, "step", data) for _ in range(max(1, inner))]
+        ref.append(r)
+        ours += o
+        ratios.append(r[0] / min(x[0] for x in o))
+    return ours, ref, float(np.median(ratios))
+
+
 def bench_workload(result: dict[str, Any], tag: str, data: dict[str, Frames], repeats: int, ref_repeats: int) -> None:
     """Time both trackers for every preset on ``data``; adds ``<tag><preset>_*`` keys to ``result``."""
     from reference_ab3dmot import RefAB3DMOT
 
     n_frames = sum(len(f) for f in data.values())
+    inner = -(-max(1, repeats) // max(1, ref_repeats))  # our runs per round: about `repeats` in all
     for name, preset in PRESETS.items():
         params = preset()
-        ours = [run_all(lambda: Tracker(params), "step", data) for _ in range(max(1, repeats))]
-        ref = [run_all(lambda: RefAB3DMOT(params.to_dict()), "update", data) for _ in range(max(1, ref_repeats))]
+        ours, ref, speedup = paired_runs(lambda: Tracker(params), lambda: RefAB3DMOT(params.to_dict()), data,
+                                         ref_repeats, inner)
         cpu, wall = min(r[0] for r in ours), min(r[1] for r in ours)
         ref_cpu, ref_wall = min(r[0] for r in ref), min(r[1] for r in ref)
         key = f"{tag}{name}"
@@ -110,17 +129,18 @@ def bench_workload(result: dict[str, Any], tag: str, data: dict[str, Frames], re
         result[f"{key}_wall_fps"] = round(n_frames / wall, 1)
         result[f"{key}_ref_fps"] = round(n_frames / ref_cpu, 1)
         result[f"{key}_ref_wall_fps"] = round(n_frames / ref_wall, 1)
-        result[f"{key}_speedup_vs_ref"] = round(ref_cpu / cpu, 2)
+        result[f"{key}_speedup_vs_ref"] = round(speedup, 2)
         result[f"{key}_us_per_frame"] = round(1e6 * cpu / n_frames, 1)
         result[f"{key}_same_ids_as_ref"] = ours[0][2] == ref[0][2]
-    ref_ab3dmot_cpu = n_frames / result[f"{tag}ab3dmot_pedestrian_ref_fps"]
+    ab3dmot = PRESETS["ab3dmot_pedestrian"]().to_dict()
     for name, per_class in option_presets().items():  # the reference cannot run these options: its AB3DMOT
-        ours = [run_all(lambda: Tracker(per_class), "step", data) for _ in range(max(1, repeats))]  # stands in
+        ours, _, speedup = paired_runs(lambda: Tracker(per_class), lambda: RefAB3DMOT(ab3dmot), data,  # stands in
+                                       ref_repeats, inner)
         cpu = min(r[0] for r in ours)
         key = f"{tag}{name}"
         result[f"{key}_fps"] = round(n_frames / cpu, 1)
         result[f"{key}_us_per_frame"] = round(1e6 * cpu / n_frames, 1)
-        result[f"{key}_speedup_vs_ref_ab3dmot"] = round(ref_ab3dmot_cpu / cpu, 2)
+        result[f"{key}_speedup_vs_ref_ab3dmot"] = round(speedup, 2)
 
 
 def option_presets() -> dict[str, Any]:
@@ -141,8 +161,9 @@ def option_presets() -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark, print one JSON line and return it as a dict."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5, help="runs of our tracker per preset (best is kept)")
-    parser.add_argument("--ref-repeats", type=int, default=2, help="runs of the reference per preset")
+    parser.add_argument("--repeats", type=int, default=6, help="runs of our tracker per preset (best is kept)")
+    parser.add_argument("--ref-repeats", type=int, default=3,
+                        help="runs of the reference per preset, each starting a round (speed-up: median of rounds)")
     parser.add_argument("--data", type=Path, default=DATA)
     args = parser.parse_args(argv)
     result: dict[str, Any] = {"bench": "tracker"}

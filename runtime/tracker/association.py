@@ -94,10 +94,19 @@ def match(sim: np.ndarray, threshold: float, matcher: str) -> np.ndarray:
     if matcher == "hungarian":
         r, c = linear_sum_assignment(sim, maximize=True)
         ok = sim[r, c] >= threshold
-        return np.stack([r[ok], c[ok]], axis=1).astype(np.int64)
+        return _pairs(r[ok], c[ok])
     if matcher == "greedy":
         return _greedy(sim, threshold)
     raise ValueError(f"unknown matcher {matcher!r}")
+
+
+def _pairs(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``(K, 2)`` int64 ``[row, col]`` pairs from two ``(K,)`` index arrays (``np.stack``'s result, at a fraction of
+    its per-call cost for the handful of pairs a frame has)."""
+    out = np.empty((len(rows), 2), np.int64)
+    out[:, 0] = rows
+    out[:, 1] = cols
+    return out
 
 
 def mahalanobis(z: np.ndarray, z_pred: np.ndarray, S: np.ndarray | None, yaw_index: int,
@@ -165,7 +174,7 @@ def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.nd
     free[m1[:, 1]] = False
     tf = free.nonzero()[0]
     m2 = match(sim[np.ix_(lo, tf)], threshold, matcher)
-    m2 = np.stack([lo[m2[:, 0]], tf[m2[:, 1]]], axis=1).astype(np.int64).reshape(-1, 2)
+    m2 = _pairs(lo[m2[:, 0]], tf[m2[:, 1]])
     return np.concatenate([m1, m2])
 
 
@@ -177,10 +186,10 @@ def match_within_gates(dist: np.ndarray, gates: np.ndarray) -> np.ndarray:
     if len(r_ok) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     if len(r_ok) == 1 or (len(set(r_ok.tolist())) == len(r_ok) and len(set(c_ok.tolist())) == len(c_ok)):
-        return np.stack([r_ok, c_ok], axis=1)  # no two pairs share a row or column: the assignment is all of them
+        return _pairs(r_ok, c_ok)  # no two pairs share a row or column: the assignment is all of them
     rows, cols = np.unique(r_ok), np.unique(c_ok)
     sub, sub_ok = dist[np.ix_(rows, cols)], ok[np.ix_(rows, cols)]
     big = 1.0 + 2.0 * float(np.abs(sub[sub_ok]).max()) * max(sub.shape)  # worse than any feasible assignment
     r, c = linear_sum_assignment(np.where(sub_ok, sub, big))
     keep = sub_ok[r, c]
-    return np.stack([rows[r[keep]], cols[c[keep]]], axis=1).astype(np.int64)
+    return _pairs(rows[r[keep]], cols[c[keep]])

@@ -23,6 +23,7 @@ _MEAS_2D = np.array([0, 1, 6, 3, 4])
 _BOX_FROM_3D = np.array([0, 1, 2, 4, 5, 6, 3])
 _EMPTY_PAIRS = np.zeros((0, 2), dtype=np.int64)
 _TIME_TOL = 1e-6  # s: timestamps k * dt apart round at ~1e-15 s; the time rule must not fire on rounding
+_SLACK = 1.0 + 1e-9  # squared-distance pre-checks: never reject what sqrt(d2) <= gate would accept
 
 
 class ClassTracks:
@@ -50,7 +51,7 @@ class ClassTracks:
         self.max_age = params.max_age + _TIME_TOL
         self.t = -np.inf  # time of the current step (s)
         self._lost = np.zeros(0, bool)  # lost_mask() of the state as the last step left it (see step())
-        self._s_inv: tuple[np.ndarray | None, np.ndarray] | None = None  # (rows, S^-1) of this step's association
+        self._s_inv: np.ndarray | None = None  # S^-1 of every track, when this step's association computed it
 
     def __len__(self) -> int:
         return len(self.meta)
@@ -69,6 +70,13 @@ class ClassTracks:
         if not self.is_2d:
             return x[:, 7:10]
         return np.column_stack([x[:, 5], x[:, 6], np.zeros(len(x))])
+
+    def boxes_velocities(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`boxes` and :meth:`velocities` of the tracks where ``mask`` (T,) is True (the rows taken first)."""
+        if self.is_2d:
+            return self.boxes()[mask], self.velocities()[mask]
+        x = self.kf.x[mask]
+        return x[:, _BOX_FROM_3D], x[:, 7:10]
 
     def lost_mask(self) -> np.ndarray:
         """Tracks in the lost pool (``n_term`` or more consecutive misses, or unmatched for longer than
@@ -133,9 +141,8 @@ class ClassTracks:
         p = self.p
         if p.metric.startswith("mahalanobis"):
             m, kf = self.kf.meas_dim, self.kf
-            s_inv = kf.innovation_inv(rows)
-            self._s_inv = (rows, s_inv)  # P is unchanged until the update: it reuses these
-            z_pred = kf.x[:, :m] if rows is None else kf.x[rows, :m]
+            self._s_inv = kf.innovation_inv()  # every track's: P is unchanged until the update, which reuses them
+            s_inv, z_pred = (self._s_inv, kf.x[:, :m]) if rows is None else (self._s_inv[rows], kf.x[rows, :m])
             sim = -mahalanobis(dets[:, self.meas_idx], z_pred, None, self.yaw, s_inv)
         else:
             trks = self.boxes()
@@ -163,12 +170,14 @@ class ClassTracks:
         d = dets[free, None, :2] - self.kf.x[None, rows, :2]
         d2 = (d * d).sum(axis=2)
         gate = self.p.fallback_dist_m
-        if not np.count_nonzero(d2 <= gate * gate):
+        if np.count_nonzero(d2 <= gate * gate * _SLACK) == 0:
             return _EMPTY_PAIRS
         pairs = match_within_gates(np.sqrt(d2), np.full(len(rows), gate))
         if len(pairs) == 0:
             return _EMPTY_PAIRS
-        return np.stack([free[pairs[:, 0]], rows[pairs[:, 1]]], axis=1)
+        pairs[:, 0] = free[pairs[:, 0]]
+        pairs[:, 1] = rows[pairs[:, 1]]
+        return pairs
 
     def _near_active(self, dets: np.ndarray, active: np.ndarray | None) -> np.ndarray:
         """``(n,)`` True where a detection's BEV centre is within ``birth_min_dist_m`` of an active track's (after
@@ -188,15 +197,18 @@ class ClassTracks:
         person seen badly (or a duplicate), and giving it to a lost track would make two tracks of one person."""
         p = self.p
         x = self.kf.x
+        gates = p.lost_gate_m + p.lost_gate_speed * np.maximum(t - self.extra[lost, self.T_UPDATE], 0.0)
+        d = dets[free, None, :2] - x[None, lost, :2]
+        d2 = (d * d).sum(axis=2)
+        if np.count_nonzero(d2 <= gates * gates * _SLACK) == 0:  # the usual case: no lost track within its gate
+            return _EMPTY_PAIRS
         if len(active):
             d = dets[free, None, :2] - x[None, active, :2]
-            free = free[~((d * d).sum(axis=2) < p.lost_gate_m ** 2).any(axis=1)]
+            offered = ~((d * d).sum(axis=2) < p.lost_gate_m ** 2).any(axis=1)
+            free, d2 = free[offered], d2[offered]
             if len(free) == 0:
                 return _EMPTY_PAIRS
-        d = dets[free, None, :2] - x[None, lost, :2]
-        dist = np.sqrt((d * d).sum(axis=2))
-        gates = p.lost_gate_m + p.lost_gate_speed * np.maximum(t - self.extra[lost, self.T_UPDATE], 0.0)
-        pairs = match_within_gates(dist, gates)
+        pairs = match_within_gates(np.sqrt(d2), gates)
         if len(pairs) == 0:
             return _EMPTY_PAIRS
         pairs[:, 0] = free[pairs[:, 0]]
@@ -220,29 +232,17 @@ class ClassTracks:
                 self.kf.x[ti, yaw_k] = pred
             turn = wrap_angle(obs - pred)
         z[:, yaw_k] = pred + turn  # innovation within [-pi/2, pi/2]
-        self.kf.update(ti, z, self._cached_s_inv(ti))
-        meta = self.meta
-        meta[ti, self.HITS] += 1
-        meta[ti, self.TSU] = 0
+        self.kf.update(ti, z, None if self._s_inv is None else self._s_inv[ti])
+        meta = self.meta[ti]  # one gather and one scatter instead of one of each per column
+        meta[:, self.HITS] += 1
+        meta[:, self.TSU] = 0
         if p.confirm_score is not None:
-            meta[ti, self.CONF] |= ms >= p.confirm_score
+            meta[:, self.CONF] |= ms >= p.confirm_score
+        self.meta[ti] = meta
         self.extra[ti, self.SCORE] = ms
         self.extra[ti, self.T_UPDATE] = t
         if self.is_2d:
-            self.extra[ti, 1:3] += (md[:, [2, 5]] - self.extra[ti, 1:3]) / meta[ti, 1:2]
-
-    def _cached_s_inv(self, ti: np.ndarray) -> np.ndarray | None:
-        """The association's ``S^-1`` of the tracks ``ti`` (Mahalanobis association, this step), None when it did
-        not compute them all (another metric, or a recovered lost track)."""
-        if self._s_inv is None:
-            return None
-        rows, s_inv = self._s_inv
-        if rows is None:
-            return s_inv[ti]
-        pos = np.full(len(self.meta), -1)
-        pos[rows] = np.arange(len(rows))
-        k = pos[ti]
-        return None if (k < 0).any() else s_inv[k]
+            self.extra[ti, 1:3] += (md[:, [2, 5]] - self.extra[ti, 1:3]) / meta[:, 1:2]
 
     def _birth(self, nd: np.ndarray, ns: np.ndarray, t: float, next_id: int) -> int:
         """Start one tentative track per detection ``nd (n, 7)``; returns the next free id."""
