@@ -144,10 +144,9 @@ def _greedy(sim: np.ndarray, threshold: float, high: np.ndarray | None = None) -
     flat = (values >= threshold).nonzero()[0]
     if len(flat) > 1:
         flat = flat[np.argsort(-values[flat], kind="stable")]
+    if high is not None and len(flat) > 1:  # the high rows' pairs first, each stage in the order above
+        flat = flat[np.argsort(~high[flat // t], kind="stable")]
     pairs = [divmod(f, t) for f in flat.tolist()]
-    if high is not None:
-        first = high.tolist()
-        pairs = [rc for rc in pairs if first[rc[0]]] + [rc for rc in pairs if not first[rc[0]]]
     used_r, used_c, out = set(), set(), []
     for r, c in pairs:
         if r not in used_r and c not in used_c:
@@ -164,9 +163,9 @@ def match_two_stage(sim: np.ndarray, threshold: float, matcher: str, high: np.nd
     A track taken by a high-score detection is never offered to a low-score one. Returns ``(K, 2)``
     ``[detection, track]`` pairs.
     """
+    high = np.asarray(high, bool)
     if matcher == "greedy" and sim.size:
         return _greedy(sim, threshold, high)
-    high = np.asarray(high, bool)
     hi, lo = high.nonzero()[0], (~high).nonzero()[0]
     m1 = match(sim[hi], threshold, matcher)
     m1[:, 0] = hi[m1[:, 0]]
