@@ -251,7 +251,8 @@ class Tracker:
         rec = np.empty(len(meta), TRACK_DTYPE)
         rec["id"] = meta[:, 0]
         rec["class_name"] = name
-        rec["box"], rec["velocity"] = ct.boxes_velocities(mask)
+        rec["box"] = ct.boxes(mask)
+        rec["velocity"] = ct.velocities(mask)
         rec["confidence"] = ct.extra[mask, 0]
         rec["hits"] = meta[:, 1]
         rec["age"] = meta[:, 2]

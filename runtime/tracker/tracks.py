@@ -56,27 +56,20 @@ class ClassTracks:
     def __len__(self) -> int:
         return len(self.meta)
 
-    def boxes(self) -> np.ndarray:
-        """Current boxes ``(T, 7)`` of the tracks (project convention)."""
-        x = self.kf.x
+    def boxes(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """Current boxes ``(T, 7)`` of the tracks (project convention); ``rows``: only those (a mask or indices)."""
+        x = self.kf.x if rows is None else self.kf.x[rows]
         if not self.is_2d:
             return x[:, _BOX_FROM_3D]
-        e = self.extra
+        e = self.extra if rows is None else self.extra[rows]
         return np.column_stack([x[:, 0], x[:, 1], e[:, 1], x[:, 3], x[:, 4], e[:, 2], x[:, 2]])
 
-    def velocities(self) -> np.ndarray:
-        """``(T, 3)`` m/s."""
-        x = self.kf.x
+    def velocities(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """``(T, 3)`` m/s; ``rows``: only those (a mask or indices)."""
+        x = self.kf.x if rows is None else self.kf.x[rows]
         if not self.is_2d:
             return x[:, 7:10]
         return np.column_stack([x[:, 5], x[:, 6], np.zeros(len(x))])
-
-    def boxes_velocities(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`boxes` and :meth:`velocities` of the tracks where ``mask`` (T,) is True (the rows taken first)."""
-        if self.is_2d:
-            return self.boxes()[mask], self.velocities()[mask]
-        x = self.kf.x[mask]
-        return x[:, _BOX_FROM_3D], x[:, 7:10]
 
     def lost_mask(self) -> np.ndarray:
         """Tracks in the lost pool (``n_term`` or more consecutive misses, or unmatched for longer than
@@ -130,8 +123,8 @@ class ClassTracks:
             self._update(matches[:, 1], dets[matches[:, 0]], scores[matches[:, 0]], t)
         if self.p.birth_score is not None:
             unmatched &= scores >= self.p.birth_score
-        if self.p.birth_min_dist_m > 0 and np.count_nonzero(unmatched) > 0 and len(self.meta):
-            unmatched[unmatched] = ~self._near_active(dets[unmatched], active)
+        if self.p.birth_min_dist_m > 0 and np.count_nonzero(unmatched) > 0:
+            unmatched[unmatched] = ~self._near_active(dets[unmatched], active, self.p.birth_min_dist_m)
         if np.count_nonzero(unmatched) > 0:
             next_id = self._birth(dets[unmatched], scores[unmatched], t, next_id)
         return next_id
@@ -167,8 +160,7 @@ class ClassTracks:
             free_rows[active] = True
         free_rows[taken] = False
         rows = free_rows.nonzero()[0]
-        d = dets[free, None, :2] - self.kf.x[None, rows, :2]
-        d2 = (d * d).sum(axis=2)
+        d2 = self._bev_d2(dets[free], rows)
         gate = self.p.fallback_dist_m
         if np.count_nonzero(d2 <= gate * gate * _SLACK) == 0:
             return _EMPTY_PAIRS
@@ -179,14 +171,18 @@ class ClassTracks:
         pairs[:, 1] = rows[pairs[:, 1]]
         return pairs
 
-    def _near_active(self, dets: np.ndarray, active: np.ndarray | None) -> np.ndarray:
-        """``(n,)`` True where a detection's BEV centre is within ``birth_min_dist_m`` of an active track's (after
-        this step's updates): a second box of a person already tracked, which must not start a duplicate track."""
-        x = self.kf.x[:, :2] if active is None else self.kf.x[active, :2]
-        if len(x) == 0:
+    def _bev_d2(self, dets: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
+        """``(n, R)`` squared BEV centre distances (m^2) of detections ``dets (n, 7)`` from the tracks ``rows``
+        (None: all) as the filter has them now."""
+        d = dets[:, None, :2] - (self.kf.x[None, :, :2] if rows is None else self.kf.x[None, rows, :2])
+        return (d * d).sum(axis=2)
+
+    def _near_active(self, dets: np.ndarray, active: np.ndarray | None, radius: float) -> np.ndarray:
+        """``(n,)`` True where a detection's BEV centre is within ``radius`` (m) of an active track's (``active``:
+        their rows, None: every track): that track's person, seen again or boxed twice."""
+        if len(self.meta) == 0 or (active is not None and len(active) == 0):
             return np.zeros(len(dets), bool)
-        d = dets[:, None, :2] - x[None, :, :]
-        return ((d * d).sum(axis=2) < self.p.birth_min_dist_m ** 2).any(axis=1)
+        return (self._bev_d2(dets, active) < radius * radius).any(axis=1)
 
     def _recover(self, dets: np.ndarray, free: np.ndarray, active: np.ndarray, lost: np.ndarray,
                  t: float) -> np.ndarray:
@@ -196,15 +192,12 @@ class ClassTracks:
         A detection within ``lost_gate_m`` of an ``active`` track's prediction is not offered: it is that track's
         person seen badly (or a duplicate), and giving it to a lost track would make two tracks of one person."""
         p = self.p
-        x = self.kf.x
         gates = p.lost_gate_m + p.lost_gate_speed * np.maximum(t - self.extra[lost, self.T_UPDATE], 0.0)
-        d = dets[free, None, :2] - x[None, lost, :2]
-        d2 = (d * d).sum(axis=2)
+        d2 = self._bev_d2(dets[free], lost)
         if np.count_nonzero(d2 <= gates * gates * _SLACK) == 0:  # the usual case: no lost track within its gate
             return _EMPTY_PAIRS
         if len(active):
-            d = dets[free, None, :2] - x[None, active, :2]
-            offered = ~((d * d).sum(axis=2) < p.lost_gate_m ** 2).any(axis=1)
+            offered = ~self._near_active(dets[free], active, p.lost_gate_m)
             free, d2 = free[offered], d2[offered]
             if len(free) == 0:
                 return _EMPTY_PAIRS
