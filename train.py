@@ -2,6 +2,7 @@
 
     python train.py detector=tanet_ped                                  # one process
     torchrun --nproc_per_node=2 train.py detector=tanet_ped trainer=smoke   # DDP, one process per GPU/CPU
+    python train.py detector=tanet_ped trainer=tanet_cpu                # trainer.cpu_processes=2: reruns as the line above
 
 The run folder is ``${work_dir}/train/<detector.name>/<trainer.run_name or <trainer option>-<config hash>>``
 (not Hydra's timestamped directory), so running the same command again resumes from its ``last.pt``.
@@ -11,6 +12,8 @@ from __future__ import annotations
 
 import json
 import logging
+import subprocess
+import sys
 from typing import Dict
 
 import hydra
@@ -26,6 +29,12 @@ log = logging.getLogger("train")
 def main(cfg: DictConfig) -> Dict[str, float]:
     """Compose, build the task of ``detector.name``, train (or resume), log the final metrics."""
     conf = configs.to_dataclass(cfg)
+    from training.launch import relaunch_command
+
+    relaunch = relaunch_command(conf.trainer.cpu_processes, conf.trainer.device, __file__, sys.argv[1:])
+    if relaunch is not None:  # trainer.cpu_processes > 1: the same command as DDP ranks (training/launch.py)
+        log.info("trainer.cpu_processes=%d: %s", conf.trainer.cpu_processes, " ".join(relaunch))
+        raise SystemExit(subprocess.run(relaunch).returncode)
     from training.checkpoint import config_hash
     from training.registry import build_task
     from training.trainer import Trainer, run_folder

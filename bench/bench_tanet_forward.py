@@ -111,7 +111,7 @@ def main() -> None:
     grids = {
         "ped": build_grid(cfg),
         "kitti": PillarGrid(max_points_per_pillar=cfg.max_points_per_pillar, max_pillars=cfg.max_pillars,
-                            **KITTI_GRID),
+                            point_sampling=cfg.point_sampling, **KITTI_GRID),
     }
     result: Dict[str, object] = {}
     for name, grid in grids.items():

@@ -23,7 +23,7 @@ from typing import Any, Mapping, TypeVar
 import numpy as np
 
 __all__ = [
-    "EDGE_TOL", "DECORATED_FEATURES", "PillarGrid", "Pillars", "PillarBuffers", "voxelize", "decorate", "pillar_means",
+    "EDGE_TOL", "DECORATED_FEATURES", "POINT_SAMPLING", "PillarGrid", "Pillars", "PillarBuffers", "voxelize", "decorate", "pillar_means",
     "point_mask", "pillar_centres",
 ]
 
@@ -33,6 +33,8 @@ EDGE_TOL = 1e-5
 DECORATED_FEATURES = 10
 #: One decorated point row (10 float32) as a single void item, for fast 1-D scatters.
 _ROW = np.dtype((np.void, 4 * DECORATED_FEATURES))
+#: The values of ``PillarGrid.point_sampling``.
+POINT_SAMPLING = ("even", "first")
 #: Relative tolerance on ``extent / size`` being a whole number of cells (as ``configs.schema`` checks).
 _DIVISIBILITY_TOL = 1e-6
 
@@ -67,8 +69,12 @@ class PillarGrid:
         voxel_size: ``(vx, vy, vz)`` metres; ``vz`` must equal the z extent of the range (one pillar layer).
         point_cloud_range: ``(x_min, y_min, z_min, x_max, y_max, z_max)`` metres, LiDAR frame; each extent a
             whole number of cells.
-        max_points_per_pillar: ``T``, points kept per pillar (the first ``T`` in point order).
+        max_points_per_pillar: ``T``, points kept per pillar.
         max_pillars: ``P_max``, pillars kept per cloud.
+        point_sampling: which ``T`` points a pillar with ``n > T`` points keeps, in input order: ``"even"``
+            the points of ranks ``floor(k * n / T)``, ``k = 0 .. T-1`` (spread over the whole input order: a
+            ring-major sweep keeps every beam of a dense pillar, not only its first ones), ``"first"`` the first
+            ``T`` (PointPillars' rule; exports made before this field existed used it).
 
     No defaults on purpose: the values live in ``configs.schema.TANetPedConfig``.
     """
@@ -77,6 +83,7 @@ class PillarGrid:
     point_cloud_range: tuple[float, float, float, float, float, float]
     max_points_per_pillar: int
     max_pillars: int
+    point_sampling: str
 
     def __post_init__(self) -> None:
         vs = tuple(float(v) for v in self.voxel_size)
@@ -94,6 +101,8 @@ class PillarGrid:
             raise ValueError(f"PillarGrid: voxel_size needs 3 and point_cloud_range 6 values, got {vs}, {pcr}")
         if not all(math.isfinite(v) for v in (*vs, *pcr)):
             raise ValueError(f"PillarGrid: non-finite voxel_size or point_cloud_range: {vs}, {pcr}")
+        if self.point_sampling not in POINT_SAMPLING:
+            raise ValueError(f"PillarGrid: point_sampling={self.point_sampling!r}, expected one of {POINT_SAMPLING}")
         if self.max_points_per_pillar < 1 or self.max_pillars < 1:
             raise ValueError("PillarGrid: max_points_per_pillar and max_pillars must be >= 1, got "
                              f"{self.max_points_per_pillar}, {self.max_pillars}")
@@ -124,7 +133,13 @@ class PillarGrid:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PillarGrid":
-        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError."""
+        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError.
+
+        A dict without ``point_sampling`` (ONNX metadata written before the field existed) gets ``"first"``,
+        the rule those models were trained with.
+        """
+        if isinstance(d, Mapping) and "point_sampling" not in d:
+            d = {**d, "point_sampling": "first"}
         return cls(**_fields_from_dict(cls, d))
 
 
@@ -205,8 +220,9 @@ def voxelize(points: np.ndarray, grid: PillarGrid, rng: np.random.Generator | No
             ``max_pillars`` in appearance order are kept. A generator (training): a uniformly random subset
             of ``max_pillars`` pillars is kept, still in appearance order.
     Returns:
-        :class:`Pillars`, ordered by each pillar's first point in the input order; each keeps its first
-        ``T = grid.max_points_per_pillar`` points in input order. Empty input gives ``P = 0`` arrays.
+        :class:`Pillars`, ordered by each pillar's first point in the input order; each keeps at most
+        ``T = grid.max_points_per_pillar`` points, chosen by ``grid.point_sampling``, in input order. Empty input
+        gives ``P = 0`` arrays.
     """
     T = grid.max_points_per_pillar
     pts = _as_cloud(points)
@@ -216,15 +232,12 @@ def voxelize(points: np.ndarray, grid: PillarGrid, rng: np.random.Generator | No
         return _empty_pillars(T)
     cells = _group_cells(ids, grid, rng)
     P = len(cells.groups)
-    pillar_of_group = np.full(len(cells.starts), -1, dtype=np.int64)
-    pillar_of_group[cells.groups] = np.arange(P)
-    pillar = np.repeat(pillar_of_group, cells.counts)  # per sorted point
-    slot = np.arange(len(ids)) - np.repeat(cells.starts, cells.counts)
-    sel = (pillar >= 0) & (slot < T)
+    num, in_sorted = _kept_points(cells, grid)
+    pillar = np.repeat(np.arange(P), num)
+    slot = np.arange(len(pillar)) - np.repeat(np.cumsum(num) - num, num)
     out = np.zeros((P, T, 4), dtype=np.float32)
-    out[pillar[sel], slot[sel]] = pts[cells.perm[sel]]
-    num = np.minimum(cells.counts[cells.groups], T).astype(np.int32)
-    return Pillars(points=out, coords=cells.coords, num_points=num)
+    out[pillar, slot] = pts[cells.perm[in_sorted]]
+    return Pillars(points=out, coords=cells.coords, num_points=num.astype(np.int32))
 
 
 @dataclass
@@ -253,6 +266,19 @@ def _group_cells(ids: np.ndarray, grid: PillarGrid, rng: np.random.Generator | N
     cell = sorted_ids[starts[groups]]
     coords = np.stack([cell // grid.nx, cell % grid.nx], axis=1).astype(np.int32)
     return _Cells(perm, starts, counts, groups, coords)
+
+
+def _kept_points(cells: _Cells, grid: PillarGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``num`` ``(P,)`` int64 points kept per pillar and ``in_sorted`` ``(sum(num),)`` their positions in the
+    cell-sorted order (``cells.perm``), pillar-major, input order within a pillar (``grid.point_sampling``)."""
+    T = grid.max_points_per_pillar
+    counts = cells.counts[cells.groups].astype(np.int64)
+    num = np.minimum(counts, T)
+    off = np.cumsum(num) - num
+    rank = np.arange(int(num.sum())) - np.repeat(off, num)  # 0 .. num-1 within each pillar
+    if grid.point_sampling == "even":
+        rank = rank * np.repeat(counts, num) // np.repeat(num, num)  # floor(k * n / T) for n > T, k otherwise
+    return num, np.repeat(cells.starts[cells.groups], num) + rank
 
 
 def point_mask(pillars: Pillars) -> np.ndarray:
@@ -419,9 +445,7 @@ def _grouped(points: np.ndarray, grid: PillarGrid) -> tuple[Pillars | None, np.n
         return None, np.zeros((0, 4), np.float32), 0
     T = grid.max_points_per_pillar
     c = _group_cells(ids, grid, None)
-    num = np.minimum(c.counts[c.groups], T)
-    off = np.cumsum(num) - num
-    in_sorted = np.repeat(c.starts[c.groups] - off, num) + np.arange(int(num.sum()))
+    num, in_sorted = _kept_points(c, grid)
     pillars = Pillars(points=np.zeros((len(c.groups), T, 0), np.float32), coords=c.coords,
                       num_points=num.astype(np.int32))
     real = np.take(pts, np.take(idx, np.take(c.perm, in_sorted)), axis=0)  # take: ~8x a fancy row index

@@ -13,7 +13,8 @@ from runtime.boxes import limit_period
 from runtime.voxelize import PillarGrid, pillar_centres, voxelize
 
 CFG = TANetPedConfig()
-GRID = PillarGrid(tuple(CFG.voxel_size), tuple(CFG.point_cloud_range), CFG.max_points_per_pillar, CFG.max_pillars)
+GRID = PillarGrid(tuple(CFG.voxel_size), tuple(CFG.point_cloud_range), CFG.max_points_per_pillar, CFG.max_pillars,
+                  CFG.point_sampling)
 SPEC = AnchorSpec((CFG.anchor.l, CFG.anchor.w, CFG.anchor.h), tuple(CFG.anchor.rotations), CFG.anchor_z_centre)
 
 

@@ -145,7 +145,7 @@ def test_a_two_million_point_cloud_is_capped_with_a_warning(rig, caplog) -> None
 
 def test_pillar_grid_saturation_is_counted_and_warned(rig, caplog) -> None:
     grid = PillarGrid(point_cloud_range=(-10.0, -10.0, -2.0, 10.0, 10.0, 2.0), voxel_size=(0.2, 0.2, 4.0),
-                      max_points_per_pillar=8, max_pillars=50)
+                      max_points_per_pillar=8, max_pillars=50, point_sampling="even")
     buf = PillarBuffers(grid)
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-9, 9, (5000, 2)), np.zeros(5000), np.ones(5000)]).astype(np.float32)

@@ -152,7 +152,7 @@ def test_nms_argument_errors() -> None:
 # ---------------------------------------------------------------------------------------- postprocess
 
 
-GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000)
+GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000, "first")
 SPEC = AnchorSpec((0.8, 0.6, 1.73), (0.0, np.pi / 2), -0.5 + 1.73 / 2)
 PARAMS = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=100, max_detections=50,
                              dir_offset=np.pi / 4, num_dir_bins=2)
@@ -277,7 +277,7 @@ def test_decode_at_candidates_equals_decoding_every_anchor(logit_mean: float) ->
     previous formulation's (all 20 000 coarse boxes decoded, then postprocess_3d) exactly."""
     from runtime.detector3d import decode_tanet_outputs
 
-    grid = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000)
+    grid = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000, "even")
     anchors = make_anchors(grid, AnchorSpec((0.8, 0.6, 1.73), (0.0, np.pi / 2), -0.1), stride=1).reshape(-1, 7)
     rng = np.random.default_rng(3)
     n = len(anchors)

@@ -91,6 +91,29 @@ def test_torchrun_two_cpu_ranks_stay_in_sync(tmp_path: Path) -> None:
     assert res.stdout.count("final metrics") == 1  # rank 1 logs warnings only
 
 
+def test_cpu_processes_relaunches_train_py_under_torchrun(tmp_path: Path) -> None:
+    """``trainer.cpu_processes=2`` on a plain ``python train.py``: it reruns itself as two gloo ranks, which
+    train (they do not relaunch again), and the run is the same kind of two-rank run as with torchrun."""
+    work = tmp_path / "out"
+    res = _run([sys.executable, TRAIN, "detector=toy", "trainer=smoke", "trainer.device=cpu", "trainer.cpu_processes=2",
+                f"work_dir={work}"], cwd=tmp_path, timeout=160)
+    assert "trainer.cpu_processes=2:" in res.stdout and "torch.distributed.run --standalone --nproc_per_node=2" in res.stdout
+    last = load_checkpoint(_run_dir(work) / "last.pt")
+    assert last["step"] == 20 and last["world_size"] == 2 and len(set(last["replica_hashes"])) == 1
+    assert res.stdout.count("trainer.cpu_processes=2:") == 1 and res.stdout.count("final metrics") == 1
+
+
+def test_relaunch_command_only_when_asked_on_the_cpu_outside_torchrun() -> None:
+    from training.launch import relaunch_command
+
+    cmd = relaunch_command(2, "cpu", "train.py", ["detector=toy", "a.b=1"], environ={})
+    assert cmd is not None and cmd[1:5] == ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
+    assert cmd[5] == str(Path("train.py").resolve()) and cmd[6:] == ["detector=toy", "a.b=1"]
+    assert relaunch_command(1, "cpu", "train.py", [], environ={}) is None
+    assert relaunch_command(2, "cpu", "train.py", [], environ={"WORLD_SIZE": "2"}) is None  # already a rank
+    assert relaunch_command(2, "cuda", "train.py", [], environ={}) is None
+
+
 @pytest.mark.parametrize("detector, extra", [
     ("tanet_ped", ["trainer.steps=4", "trainer.eval_every=4", "trainer.ckpt_every=2",
                    "detector.arch.num_filters=[16,32,64]", "detector.arch.layer_nums=[1,1,1]",

@@ -11,6 +11,7 @@ from configs.schema import TANetPedConfig
 from runtime.voxelize import (
     DECORATED_FEATURES,
     EDGE_TOL,
+    PillarBuffers,
     PillarGrid,
     Pillars,
     decorate,
@@ -19,9 +20,11 @@ from runtime.voxelize import (
     voxelize,
 )
 
-GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000)
+GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000, "first")
 #: A small grid where clouds easily overflow T and max_pillars.
-SMALL = PillarGrid((0.5, 0.5, 2.0), (-2.0, -1.0, -1.0, 2.0, 1.0, 1.0), 4, 9)
+SMALL = PillarGrid((0.5, 0.5, 2.0), (-2.0, -1.0, -1.0, 2.0, 1.0, 1.0), 4, 9, "even")
+#: The same with PointPillars' first-T rule.
+SMALL_FIRST = PillarGrid(SMALL.voxel_size, SMALL.point_cloud_range, 4, 9, "first")
 
 
 # ------------------------------------------------------------------------------------------ the reference
@@ -45,7 +48,8 @@ def _naive_cell(p: np.ndarray, grid: PillarGrid) -> tuple[int, int] | None:
 
 
 def naive_voxelize(points: np.ndarray, grid: PillarGrid) -> Pillars:
-    """Point-by-point grouping into an insertion-ordered dict (first appearance), first T points kept."""
+    """Point-by-point grouping into an insertion-ordered dict (first appearance); of a pillar's ``n > T`` points
+    the ones at ranks ``k * n // T`` (``even``) or the first ``T`` (``first``) kept."""
     T = grid.max_points_per_pillar
     cells: dict[tuple[int, int], list[np.ndarray]] = {}
     for p in np.asarray(points, dtype=np.float32):
@@ -56,7 +60,9 @@ def naive_voxelize(points: np.ndarray, grid: PillarGrid) -> Pillars:
     kept = list(cells.items())[: grid.max_pillars]
     out = np.zeros((len(kept), T, 4), np.float32)
     for k, (_, pts) in enumerate(kept):
-        out[k, : min(len(pts), T)] = np.asarray(pts[:T])
+        n = len(pts)
+        ranks = range(min(n, T)) if n <= T or grid.point_sampling == "first" else [k * n // T for k in range(T)]
+        out[k, : min(n, T)] = np.asarray([pts[r] for r in ranks])
     coords = np.array([c for c, _ in kept], dtype=np.int32).reshape(-1, 2)
     num = np.array([min(len(p), T) for _, p in kept], dtype=np.int32)
     return Pillars(points=out, coords=coords, num_points=num)
@@ -96,7 +102,7 @@ def _random_cloud(rng: np.random.Generator, grid: PillarGrid, n: int) -> np.ndar
 # --------------------------------------------------------------------------------------------- voxelize
 
 
-@pytest.mark.parametrize("grid", [GRID, SMALL], ids=["default", "small"])
+@pytest.mark.parametrize("grid", [GRID, SMALL, SMALL_FIRST], ids=["default", "small", "small_first"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matches_naive_reference(grid: PillarGrid, seed: int) -> None:
     cloud = _random_cloud(np.random.default_rng(seed), grid, 1500)
@@ -134,7 +140,7 @@ def test_boundaries_by_hand() -> None:
 
 def test_order_first_points_and_max_pillars() -> None:
     """Pillars by first appearance, the first T points of a pillar kept, the first max_pillars pillars kept."""
-    grid = PillarGrid((1.0, 1.0, 2.0), (0.0, 0.0, -1.0, 4.0, 1.0, 1.0), 2, 3)
+    grid = PillarGrid((1.0, 1.0, 2.0), (0.0, 0.0, -1.0, 4.0, 1.0, 1.0), 2, 3, "first")
     xs = [3.5, 0.5, 3.2, 1.5, 3.9, 2.5, 0.1]  # cells 3, 0, 3, 1, 3, 2, 0
     pts = np.array([[x, 0.5, 0.0, i] for i, x in enumerate(xs)], dtype=np.float32)
     p = voxelize(pts, grid)
@@ -143,11 +149,29 @@ def test_order_first_points_and_max_pillars() -> None:
     np.testing.assert_array_equal(p.points[..., 3], [[0, 2], [1, 6], [3, 0]])  # point 4 is the 3rd in cell 3
 
 
+def test_even_sampling_spreads_over_a_full_pillar() -> None:
+    """``even``: of a pillar's n > T points those at ranks k * n // T, in input order (all beams of a ring-major
+    sweep), the rest as ``first``; the same rule in ``PillarBuffers``."""
+    grid = PillarGrid((1.0, 1.0, 2.0), (0.0, 0.0, -1.0, 4.0, 1.0, 1.0), 3, 4, "even")
+    # cell 0 gets 7 points (intensity 0..6, z rising as in a ring-major sweep from the lowest beam), cell 2 two
+    pts = np.array([[0.5, 0.5, -0.9 + 0.25 * i, i] for i in range(7)] + [[2.5, 0.5, 0.0, 7], [2.5, 0.5, 0.1, 8]],
+                   dtype=np.float32)
+    p = voxelize(pts, grid)
+    np.testing.assert_array_equal(p.num_points, [3, 2])
+    np.testing.assert_array_equal(p.points[0, :, 3], [0, 2, 4])  # ranks 0, 7 // 3, 14 // 3
+    np.testing.assert_array_equal(p.points[1, :2, 3], [7, 8])
+    first = voxelize(pts, PillarGrid(grid.voxel_size, grid.point_cloud_range, 3, 4, "first"))
+    np.testing.assert_array_equal(first.points[0, :, 3], [0, 1, 2])
+    assert p.points[0, :, 2].max() - p.points[0, :, 2].min() > first.points[0, :, 2].max() - first.points[0, :, 2].min()
+    built = PillarBuffers(grid).build(pts)
+    np.testing.assert_allclose(built["features"][0, :, 3], [0, 2, 4])
+
+
 def test_deterministic_and_random_subset() -> None:
     cloud = _random_cloud(np.random.default_rng(5), SMALL, 1500)
     a, b = voxelize(cloud, SMALL), voxelize(cloud.copy(), SMALL)
     _assert_same(a, b)
-    big = PillarGrid(SMALL.voxel_size, SMALL.point_cloud_range, SMALL.max_points_per_pillar, 10_000)
+    big = PillarGrid(SMALL.voxel_size, SMALL.point_cloud_range, SMALL.max_points_per_pillar, 10_000, "even")
     full = voxelize(cloud, big)
     assert len(full) > SMALL.max_pillars
     r1 = voxelize(cloud, SMALL, rng=np.random.default_rng(1))
@@ -197,7 +221,7 @@ def test_bad_shape_raises() -> None:
 
 
 def test_decoration_on_a_hand_made_pillar() -> None:
-    grid = PillarGrid((0.2, 0.2, 3.0), (0.0, 0.0, -1.0, 1.0, 1.0, 2.0), 5, 10)
+    grid = PillarGrid((0.2, 0.2, 3.0), (0.0, 0.0, -1.0, 1.0, 1.0, 2.0), 5, 10, "even")
     pts = np.array([[0.45, 0.65, 0.0, 0.1], [0.50, 0.70, 1.0, 0.2], [0.55, 0.75, -0.5, 0.3]], np.float32)
     p = voxelize(pts, grid)
     np.testing.assert_array_equal(p.coords, [[3, 2]])  # (iy, ix): x 0.45 -> 2, y 0.65 -> 3
@@ -234,7 +258,8 @@ def test_decoration_padding_is_zero_and_consistent() -> None:
 
 def test_grid_from_the_schema_defaults() -> None:
     cfg = TANetPedConfig()
-    grid = PillarGrid(tuple(cfg.voxel_size), tuple(cfg.point_cloud_range), cfg.max_points_per_pillar, cfg.max_pillars)
+    grid = PillarGrid(tuple(cfg.voxel_size), tuple(cfg.point_cloud_range), cfg.max_points_per_pillar, cfg.max_pillars,
+                      cfg.point_sampling)
     assert (grid.nx, grid.ny) == (100, 100) == tuple(cfg.grid_size[:2])
     assert grid == GRID
 
@@ -246,6 +271,11 @@ def test_grid_dict_round_trip() -> None:
         PillarGrid.from_dict({k: v for k, v in d.items() if k != "max_pillars"})
     with pytest.raises(ValueError, match="unknown keys"):
         PillarGrid.from_dict({**d, "extra": 1})
+    # metadata written before point_sampling existed: those models were trained with the first-T rule
+    legacy = PillarGrid.from_dict({k: v for k, v in d.items() if k != "point_sampling"})
+    assert legacy.point_sampling == "first" and legacy.max_points_per_pillar == GRID.max_points_per_pillar
+    with pytest.raises(ValueError, match="point_sampling"):
+        PillarGrid.from_dict({**d, "point_sampling": "random"})
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -258,7 +288,7 @@ def test_grid_dict_round_trip() -> None:
 ])
 def test_grid_validation(kwargs: dict, match: str) -> None:
     base = dict(voxel_size=(0.2, 0.2, 3.0), point_cloud_range=(-10, -10, -0.6, 10, 10, 2.4),
-                max_points_per_pillar=100, max_pillars=12000)
+                max_points_per_pillar=100, max_pillars=12000, point_sampling="even")
     with pytest.raises(ValueError, match=match):
         PillarGrid(**{**base, **kwargs})
 
@@ -284,12 +314,13 @@ def _clouds_for_buffers() -> list[np.ndarray]:
             np.column_stack([dense[:3000], np.ones(3000, np.float32)])]
 
 
+@pytest.mark.parametrize("sampling", ["first", "even"])
 @pytest.mark.parametrize("max_pillars", [12000, 700])
-def test_pillar_buffers_equal_pillar_inputs_bit_for_bit(max_pillars: int) -> None:
+def test_pillar_buffers_equal_pillar_inputs_bit_for_bit(max_pillars: int, sampling: str) -> None:
     from runtime.detector3d import pillar_inputs
     from runtime.voxelize import PillarBuffers
 
-    grid = PillarGrid(GRID.voxel_size, GRID.point_cloud_range, GRID.max_points_per_pillar, max_pillars)
+    grid = PillarGrid(GRID.voxel_size, GRID.point_cloud_range, GRID.max_points_per_pillar, max_pillars, sampling)
     buffers = PillarBuffers(grid)
     clouds = _clouds_for_buffers()
     for cloud in clouds + clouds[::-1]:  # big then small: the buffers must be cleared between calls

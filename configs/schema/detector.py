@@ -179,6 +179,11 @@ class TANetPedConfig(DetectorConfig):
     #: (x_min, y_min, z_min, x_max, y_max, z_max) in metres, LiDAR frame.
     point_cloud_range: List[float] = field(default_factory=lambda: [-10.0, -10.0, -0.6, 10.0, 10.0, 2.4])
     max_points_per_pillar: int = 100
+    #: Which ``max_points_per_pillar`` points a fuller pillar keeps: ``first`` (PointPillars' rule, the first ones
+    #: in input order: in a ring-major sweep such as KITTI's or the simulator's, only the top beams of a dense
+    #: near-range pillar) or ``even`` (spread over the input order, so every beam is kept). ``even`` did not
+    #: train better in the one run measured (docs/training.md), so it is not the default.
+    point_sampling: str = "first"
     max_pillars: int = 12000
     anchor: AnchorConfig = field(default_factory=AnchorConfig)
     #: Anchor/ground-truth BEV IoU at or above which an anchor is positive.
@@ -250,6 +255,8 @@ class TANetPedConfig(DetectorConfig):
             fail(f"{k}.point_cloud_range", list(pcr),
                   f"z_max is below the anchor top ({self.floor_z + self.anchor.h:g})")
         check_range(f"{k}.max_points_per_pillar", self.max_points_per_pillar, 1)
+        if self.point_sampling not in ("even", "first"):
+            fail(f"{k}.point_sampling", f"{self.point_sampling!r} is not one of 'even', 'first'")
         check_range(f"{k}.max_pillars", self.max_pillars, 1)
         for t in ("matched_threshold", "unmatched_threshold", "score_threshold", "nms_iou", "eval_score_threshold"):
             check_range(f"{k}.{t}", getattr(self, t), 0.0, 1.0)

@@ -59,6 +59,11 @@ class TrainerConfig:
     #: (one per core). On a small CPU shared with DataLoader workers, 1 avoids OpenMP threads spinning against
     #: the workers. Set here rather than by ``OMP_NUM_THREADS``, which only counts if set before torch loads.
     num_threads: int = 0
+    #: Data-parallel training processes on the CPU for a plain ``python train.py`` (``training.launch``: it
+    #: reruns itself under ``torch.distributed.run``, DDP with gloo); each keeps ``batch_size`` samples and its
+    #: own ``num_workers``, so a step sees ``cpu_processes * batch_size`` samples. 1: one process. Ignored under
+    #: torchrun and on CUDA.
+    cpu_processes: int = 1
     #: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``. Under torchrun every
     #: process uses ``cuda:LOCAL_RANK`` (or the CPU with the gloo backend).
     device: str = "auto"
@@ -102,6 +107,7 @@ class TrainerConfig:
         check_range(f"{k}.grad_clip_norm", self.grad_clip_norm, 0.0)
         check_range(f"{k}.num_workers", self.num_workers, 0)
         check_range(f"{k}.num_threads", self.num_threads, 0)
+        check_range(f"{k}.cpu_processes", self.cpu_processes, 1)
         check_range(f"{k}.ema_decay", self.ema_decay, 0.0, 1.0, hi_open=True)
         check_range(f"{k}.ema_ramp_steps", self.ema_ramp_steps, 1)
         if not _DEVICE_RE.match(self.device):

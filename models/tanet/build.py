@@ -28,7 +28,8 @@ __all__ = ["build_grid", "build_anchor_spec", "build_anchors", "build_tanet_from
 def build_grid(cfg: TANetPedConfig) -> PillarGrid:
     """The pillar grid of ``cfg`` (0.2 x 0.2 x 3.0 m pillars, +-10 m: 100 x 100 cells by default)."""
     return PillarGrid(voxel_size=tuple(cfg.voxel_size), point_cloud_range=tuple(cfg.point_cloud_range),
-                      max_points_per_pillar=cfg.max_points_per_pillar, max_pillars=cfg.max_pillars)
+                      max_points_per_pillar=cfg.max_points_per_pillar, max_pillars=cfg.max_pillars,
+                      point_sampling=cfg.point_sampling)
 
 
 def build_anchor_spec(cfg: TANetPedConfig) -> AnchorSpec:

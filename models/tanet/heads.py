@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from typing import Dict
 
+import torch
 from torch import Tensor, nn
 
 __all__ = ["to_anchor_major", "AnchorHead"]
@@ -26,6 +27,12 @@ class AnchorHead(nn.Module):
     ``(B, C, H, W)`` -> ``{"cls": (B, A), "box": (B, A, 7), "dir": (B, A, num_dir_bins)}``, ``A = H * W * R``;
     ``cls`` are logits, ``box`` residuals (thesis eq. 5.9) relative to this head's anchors, ``dir`` logits.
     The classification bias starts at ``-log((1 - prior) / prior)`` (RetinaNet/SECOND initialisation).
+
+    The three heads are one 1x1 conv with ``R * (1 + 7 + num_dir_bins)`` output channels (cls, then box, then
+    dir), split after it: the same function as three convs, but one weight-gradient and one input-gradient pass
+    in training instead of three (PyTorch runs a 1x1 conv of a small batch on one thread through its slow
+    im2col path, with a zeroed ``(B, C, H, W)`` input gradient per conv). Checkpoints of the three-conv layout
+    (``cls.*``, ``box.*``, ``dir.*``) load into it.
     """
 
     BOX_CODE_SIZE = 7
@@ -33,15 +40,24 @@ class AnchorHead(nn.Module):
     def __init__(self, in_channels: int, num_anchors: int, num_dir_bins: int, cls_prior: float) -> None:
         super().__init__()
         self.num_dir_bins = num_dir_bins
-        self.cls = nn.Conv2d(in_channels, num_anchors, 1)
-        self.box = nn.Conv2d(in_channels, num_anchors * self.BOX_CODE_SIZE, 1)
-        self.dir = nn.Conv2d(in_channels, num_anchors * num_dir_bins, 1)
-        nn.init.constant_(self.cls.bias, -math.log((1.0 - cls_prior) / cls_prior))
+        self.splits = (num_anchors, num_anchors * self.BOX_CODE_SIZE, num_anchors * num_dir_bins)
+        self.conv = nn.Conv2d(in_channels, sum(self.splits), 1)
+        with torch.no_grad():
+            self.conv.bias[:num_anchors] = -math.log((1.0 - cls_prior) / cls_prior)
 
     def forward(self, x: Tensor) -> Dict[str, Tensor]:
         """``(B, C, H, W)`` -> dict of ``(B, A)``, ``(B, A, 7)``, ``(B, A, num_dir_bins)``."""
+        cls, box, dir_ = torch.split(self.conv(x), self.splits, dim=1)
         return {
-            "cls": to_anchor_major(self.cls(x), 1)[..., 0],  # not squeeze(2): it exports as an ONNX If
-            "box": to_anchor_major(self.box(x), self.BOX_CODE_SIZE),
-            "dir": to_anchor_major(self.dir(x), self.num_dir_bins),
+            "cls": to_anchor_major(cls, 1)[..., 0],  # not squeeze(2): it exports as an ONNX If
+            "box": to_anchor_major(box, self.BOX_CODE_SIZE),
+            "dir": to_anchor_major(dir_, self.num_dir_bins),
         }
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # type: ignore[no-untyped-def]
+        """Accept the older three-conv layout: ``{cls,box,dir}.{weight,bias}`` concatenated into ``conv``."""
+        for name in ("weight", "bias"):
+            old = [f"{prefix}{h}.{name}" for h in ("cls", "box", "dir")]
+            if f"{prefix}conv.{name}" not in state_dict and all(k in state_dict for k in old):
+                state_dict[f"{prefix}conv.{name}"] = torch.cat([state_dict.pop(k) for k in old], dim=0)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
