@@ -12,6 +12,7 @@ Output folder (``export.out_dir``, default ``${work_dir}/export``):
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import logging
@@ -95,7 +96,9 @@ def export_tanet(conf: Config, ckpt_path: Path, out_dir: Path) -> Dict[str, Any]
     final, tmp = out_dir / TANET_FILE, out_dir / f".{TANET_FILE}.tmp"
     export_tanet_onnx(tanet, tmp, conf.export.opset, example_inputs(tanet.grid, clouds[0] if clouds else None))
     info = export_info(ckpt, ckpt_path, conf.export.opset)
-    meta = tanet_meta(tanet.det, tanet.arch.total_stride, conf.runtime, info, INPUT_NAMES, OUTPUT_NAMES)
+    det = dataclasses.replace(tanet.det, **{n: getattr(conf.export, n) for n in ("nms_iou", "vote_iou")
+                                            if getattr(conf.export, n) is not None})
+    meta = tanet_meta(det, tanet.arch.total_stride, conf.runtime, info, INPUT_NAMES, OUTPUT_NAMES)
     write_metadata(tmp, meta.to_metadata())
     onnx_cfg = conf.runtime.onnx
     detector = Detector3D.from_onnx(tmp, onnx_cfg.intra_op_threads, onnx_cfg.inter_op_threads, onnx_cfg.providers)

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from .boxes import as_boxes
 from .iou import pair_iou_bev
 
-__all__ = ["nms_bev", "nms_2d", "iou_2d_xyxy"]
+__all__ = ["nms_bev", "vote_boxes", "nms_2d", "iou_2d_xyxy"]
 
 
 def _sorted_order(scores: np.ndarray, n: int, iou_threshold: float, max_output: int | None) -> np.ndarray:
@@ -87,6 +87,56 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
             alive[j[starts[k]:starts[k + 1]]] = False
         k += 1
     return order[np.asarray(kept, dtype=np.int64)]
+
+
+def vote_boxes(boxes: np.ndarray, scores: np.ndarray, keep: np.ndarray, vote_iou: float) -> np.ndarray:
+    """Box voting after the NMS: each kept box's centre and size averaged over the candidates that overlap it.
+
+    A pedestrian box is nearly square in BEV and its yaw poorly observed, so one person often gets candidates
+    from both anchor rotations, whose thin rectangles overlap too little for the NMS to merge them; the best one
+    alone is often a worse fit than their mean. For kept box ``k`` every candidate ``j`` (kept or suppressed,
+    ``k`` included) with rotated BEV IoU ``>= vote_iou`` contributes ``scores[j] * (x, y, z, l, w, h)_j``, its
+    ``l`` and ``w`` exchanged when its yaw differs from ``k``'s by more than 45 deg modulo 180 deg (the same
+    rectangle described from ``k``'s axes); ``k`` keeps its yaw.
+
+    Args:
+        boxes: ``(N, 7)`` candidates (convention of :mod:`runtime.boxes`); scores: ``(N,)`` positive scores.
+        keep: ``(K,)`` indices of the kept boxes (:func:`nms_bev`'s output).
+        vote_iou: the overlap in (0, 1] that makes a candidate vote.
+    Returns:
+        ``(K, 7)`` the voted boxes, dtype of ``boxes``, in the order of ``keep``.
+    """
+    b = as_boxes(boxes)
+    keep = np.asarray(keep, dtype=np.int64).reshape(-1)
+    w = np.asarray(scores, dtype=np.float64).reshape(-1)
+    if len(w) != len(b):
+        raise ValueError(f"vote_boxes: {len(b)} boxes but {len(w)} scores")
+    if not 0.0 < vote_iou <= 1.0:
+        raise ValueError(f"vote_boxes: vote_iou must lie in (0, 1], got {vote_iou}")
+    out = np.array(boxes, copy=True).reshape(-1, 7)[keep]
+    if len(keep) == 0:
+        return out
+    i, j = _overlapping_pairs(b)
+    iou = pair_iou_bev(b[i], b[j])
+    near = iou >= vote_iou
+    i, j = i[near], j[near]
+    row = np.full(len(b), -1, np.int64)
+    row[keep] = np.arange(len(keep))
+    # (kept box, voter) pairs in both directions of each overlapping pair, and every kept box with itself
+    k = np.concatenate([row[i], row[j], np.arange(len(keep))])
+    v = np.concatenate([j, i, keep])
+    ok = k >= 0
+    k, v = k[ok], v[ok]
+    members = b[v].copy()
+    turn = (members[:, 6] - b[keep[k], 6] + 0.5 * np.pi) % np.pi - 0.5 * np.pi
+    swap = np.abs(turn) > 0.25 * np.pi
+    members[swap, 3], members[swap, 4] = b[v[swap], 4], b[v[swap], 3]
+    total = np.bincount(k, weights=w[v], minlength=len(keep))
+    voted = np.bincount(k, minlength=len(keep)) > 1  # a box no other candidate overlaps stays bit-identical
+    for c in range(6):
+        mean = np.bincount(k, weights=w[v] * members[:, c], minlength=len(keep)) / total
+        out[voted, c] = mean[voted]
+    return out
 
 
 def _overlapping_pairs(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

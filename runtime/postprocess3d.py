@@ -2,8 +2,9 @@
 
 Pipeline for one frame: sigmoid scores -> keep ``score >= score_threshold`` -> the ``pre_nms_top_k`` best ->
 decode (:func:`runtime.box_coding.decode_boxes`) -> direction fix (:func:`runtime.box_coding.apply_direction`)
--> rotated BEV NMS (:func:`runtime.nms.nms_bev`) -> at most ``max_detections``. Candidates whose decoded
-box is not finite (NaN/inf from a diverged head) are dropped before the NMS.
+-> rotated BEV NMS (:func:`runtime.nms.nms_bev`) -> at most ``max_detections`` -> box voting
+(:func:`runtime.nms.vote_boxes`, when ``vote_iou > 0``). Candidates whose decoded box is not finite (NaN/inf from
+a diverged head) are dropped before the NMS.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from scipy.special import expit
 
 from .box_coding import _wrap_yaw_float32, apply_direction, decode_boxes
 from .boxes import BOX_DIM
-from .nms import nms_bev
+from .nms import nms_bev, vote_boxes
 from .voxelize import _fields_from_dict, _to_jsonable
 
 __all__ = ["PostProcess3DParams", "postprocess_3d", "postprocess_candidates"]
@@ -33,6 +34,9 @@ class PostProcess3DParams:
         max_detections: at most this many boxes are returned (>= 0).
         dir_offset: start of direction bin 0 (rad), as used for the training targets.
         num_dir_bins: number of direction bins (>= 1), the width of the direction logits.
+        vote_iou: box voting (in [0, 1]; 0: off): each kept box's centre and size become the score-weighted mean
+            over the candidates (those above ``score_threshold`` among the ``pre_nms_top_k``) whose BEV IoU with it
+            is at least this; its score and yaw stay. Metadata written before the field existed loads as 0.
     """
 
     score_threshold: float
@@ -41,14 +45,16 @@ class PostProcess3DParams:
     max_detections: int
     dir_offset: float
     num_dir_bins: int
+    vote_iou: float
 
     def __post_init__(self) -> None:
         for name, cast in (("score_threshold", float), ("nms_iou", float), ("pre_nms_top_k", int),
-                           ("max_detections", int), ("dir_offset", float), ("num_dir_bins", int)):
+                           ("max_detections", int), ("dir_offset", float), ("num_dir_bins", int),
+                           ("vote_iou", float)):
             object.__setattr__(self, name, cast(getattr(self, name)))
-        if not (0.0 <= self.score_threshold <= 1.0 and 0.0 <= self.nms_iou <= 1.0):
-            raise ValueError(f"PostProcess3DParams: score_threshold and nms_iou must lie in [0, 1], got "
-                             f"{self.score_threshold}, {self.nms_iou}")
+        if not all(0.0 <= v <= 1.0 for v in (self.score_threshold, self.nms_iou, self.vote_iou)):
+            raise ValueError(f"PostProcess3DParams: score_threshold, nms_iou and vote_iou must lie in [0, 1], got "
+                             f"{self.score_threshold}, {self.nms_iou}, {self.vote_iou}")
         if self.pre_nms_top_k < 1 or self.max_detections < 0 or self.num_dir_bins < 1:
             raise ValueError(f"PostProcess3DParams: need pre_nms_top_k >= 1, max_detections >= 0, "
                              f"num_dir_bins >= 1, got {self}")
@@ -61,7 +67,10 @@ class PostProcess3DParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PostProcess3DParams":
-        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError."""
+        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError (a missing ``vote_iou``,
+        metadata older than box voting, is 0: off)."""
+        if isinstance(d, Mapping) and "vote_iou" not in d:
+            d = {**d, "vote_iou": 0.0}
         return cls(**_fields_from_dict(cls, d))
 
 
@@ -135,5 +144,7 @@ def postprocess_candidates(logits: np.ndarray, deltas: np.ndarray, dirs: np.ndar
         boxes = apply_direction(boxes, np.argmax(dirs[cand], axis=1), params.dir_offset, params.num_dir_bins)
     else:
         boxes = _wrap_yaw_float32(boxes)
-    keep = nms_bev(boxes, scores[cand], params.nms_iou, max_output=params.max_detections)
-    return boxes[keep], scores[cand][keep].astype(np.float32)
+    scores = scores[cand]
+    keep = nms_bev(boxes, scores, params.nms_iou, max_output=params.max_detections)
+    kept = boxes[keep] if params.vote_iou <= 0 else vote_boxes(boxes, scores, keep, params.vote_iou)
+    return kept, scores[keep].astype(np.float32)

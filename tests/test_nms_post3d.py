@@ -11,7 +11,7 @@ from scipy.special import expit
 from runtime.anchors import AnchorSpec, make_anchors
 from runtime.box_coding import decode_boxes
 from runtime.iou import iou_bev, pair_iou_bev
-from runtime.nms import iou_2d_xyxy, nms_2d, nms_bev
+from runtime.nms import iou_2d_xyxy, nms_2d, nms_bev, vote_boxes
 from runtime.postprocess3d import PostProcess3DParams, postprocess_3d
 from runtime.voxelize import PillarGrid
 
@@ -107,6 +107,42 @@ def test_nms_bev_identical_boxes_and_empty() -> None:
     assert nms_bev(np.zeros((0, 7)), np.zeros(0), 0.5).shape == (0,)
 
 
+def test_vote_boxes_by_hand() -> None:
+    """A kept box is replaced by the score-weighted mean centre and size of the candidates overlapping it
+    (IoU >= vote_iou, itself included); a candidate rotated by ~90 deg votes with its l and w exchanged."""
+    kept = [0.0, 0.0, 0.0, 0.8, 0.6, 1.7, 0.0]
+    boxes = np.array([kept,
+                      [0.1, 0.0, 0.2, 0.6, 0.8, 1.9, np.pi / 2 + 0.1],  # the same person seen from the other anchor
+                      [0.0, 0.05, 0.0, 0.8, 0.6, 1.7, np.pi],            # opposite heading: same axes
+                      [3.0, 0.0, 0.0, 0.8, 0.6, 1.7, 0.0]])              # another person, kept on its own
+    scores = np.array([0.9, 0.6, 0.3, 0.8])
+    keep = nms_bev(boxes, scores, 0.3)
+    np.testing.assert_array_equal(keep, [0, 3])  # both duplicates suppressed
+    out = vote_boxes(boxes, scores, keep, 0.3)
+    w = np.array([0.9, 0.6, 0.3]) / 1.8
+    np.testing.assert_allclose(out[0, :3], w @ boxes[:3, :3])
+    np.testing.assert_allclose(out[0, 3:6], [0.8, 0.6, w @ np.array([1.7, 1.9, 1.7])])  # l, w swapped back
+    assert out[0, 6] == 0.0
+    np.testing.assert_array_equal(out[1], boxes[3])  # no other candidate overlaps it
+    # a high vote threshold: only near-identical candidates vote
+    np.testing.assert_allclose(vote_boxes(boxes, scores, keep, 0.99), boxes[[0, 3]])
+    assert vote_boxes(boxes, scores, np.zeros(0, np.int64), 0.3).shape == (0, 7)
+    with pytest.raises(ValueError, match="vote_iou"):
+        vote_boxes(boxes, scores, keep, 0.0)
+
+
+def test_postprocess_votes_only_when_asked() -> None:
+    cls_logits, box_deltas, dir_logits, anchors, idx = _scene()
+    box_deltas[idx["duplicate"], 0] += 0.1  # the duplicate now lies 0.1 m further along x (still suppressed)
+    plain = postprocess_3d(cls_logits, box_deltas, dir_logits, anchors, PARAMS)
+    voted = postprocess_3d(cls_logits, box_deltas, dir_logits, anchors, _with(vote_iou=0.3))
+    np.testing.assert_array_equal(plain[1], voted[1])  # the same boxes are kept, with the same scores
+    np.testing.assert_array_equal(plain[0][:, 6], voted[0][:, 6])
+    s_person, s_dup = 1 / (1 + np.exp(-3.0)), 1 / (1 + np.exp(-2.0))
+    np.testing.assert_allclose(voted[0][0, 0], plain[0][0, 0] + 0.1 * s_dup / (s_person + s_dup), atol=1e-5)
+    np.testing.assert_array_equal(voted[0][1:], plain[0][1:])  # nothing overlaps the far person
+
+
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("thr", [0.0, 0.3, 0.45, 0.8])
 def test_nms_2d_matches_naive(seed: int, thr: float) -> None:
@@ -155,7 +191,7 @@ def test_nms_argument_errors() -> None:
 GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000, "first")
 SPEC = AnchorSpec((0.8, 0.6, 1.73), (0.0, np.pi / 2), -0.5 + 1.73 / 2)
 PARAMS = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=100, max_detections=50,
-                             dir_offset=np.pi / 4, num_dir_bins=2)
+                             dir_offset=np.pi / 4, num_dir_bins=2, vote_iou=0.0)
 
 
 def _with(**changes: float) -> PostProcess3DParams:
@@ -269,6 +305,11 @@ def test_params_dict_round_trip_and_validation() -> None:
         PostProcess3DParams(**{**d, "score_threshold": 1.5})
     with pytest.raises(ValueError, match="pre_nms_top_k"):
         PostProcess3DParams(**{**d, "pre_nms_top_k": 0})
+    with pytest.raises(ValueError, match="vote_iou"):
+        PostProcess3DParams(**{**d, "vote_iou": -0.1})
+    # metadata from before box voting: voting off
+    legacy = PostProcess3DParams.from_dict({k: v for k, v in d.items() if k != "vote_iou"})
+    assert legacy == _with(vote_iou=0.0)
 
 
 @pytest.mark.parametrize("logit_mean", [-4.0, 0.0])
@@ -286,7 +327,7 @@ def test_decode_at_candidates_equals_decoding_every_anchor(logit_mean: float) ->
            "box_fine": rng.normal(0, 0.1, (1, n, 7)).astype(np.float32),
            "dir_fine": rng.normal(0, 1, (1, n, 2)).astype(np.float32)}
     params = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=1000, max_detections=100,
-                                 dir_offset=float(np.pi / 4), num_dir_bins=2)
+                                 dir_offset=float(np.pi / 4), num_dir_bins=2, vote_iou=0.3)
     coarse = decode_boxes(out["box"][0], anchors)
     ref = postprocess_3d(out["cls_fine"][0], out["box_fine"][0], out["dir_fine"][0], coarse, params)
     got = decode_tanet_outputs(out, anchors, params)

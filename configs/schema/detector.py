@@ -193,7 +193,11 @@ class TANetPedConfig(DetectorConfig):
     #: Detections below this score are dropped before NMS (train-side post-processing and evaluation).
     score_threshold: float = 0.5
     #: BEV IoU of the rotated NMS.
-    nms_iou: float = 0.5
+    nms_iou: float = 0.3
+    #: Box voting after the NMS (``runtime.nms.vote_boxes``; 0: off): a kept box's centre and size become the
+    #: score-weighted mean of the candidates with BEV IoU >= this with it. Chosen with ``nms_iou`` on the
+    #: simulator val split (docs/training.md, "Duplicates and box voting").
+    vote_iou: float = 0.3
     #: Score threshold of the detections that enter the AP computation (low, so the whole precision/recall
     #: curve is seen); precision and recall are reported at ``score_threshold``.
     eval_score_threshold: float = 0.05
@@ -255,10 +259,10 @@ class TANetPedConfig(DetectorConfig):
             fail(f"{k}.point_cloud_range", list(pcr),
                   f"z_max is below the anchor top ({self.floor_z + self.anchor.h:g})")
         check_range(f"{k}.max_points_per_pillar", self.max_points_per_pillar, 1)
-        if self.point_sampling not in ("even", "first"):
-            fail(f"{k}.point_sampling", f"{self.point_sampling!r} is not one of 'even', 'first'")
+        check_choice(f"{k}.point_sampling", self.point_sampling, ("first", "even"))
         check_range(f"{k}.max_pillars", self.max_pillars, 1)
-        for t in ("matched_threshold", "unmatched_threshold", "score_threshold", "nms_iou", "eval_score_threshold"):
+        for t in ("matched_threshold", "unmatched_threshold", "score_threshold", "nms_iou", "eval_score_threshold",
+                  "vote_iou"):
             check_range(f"{k}.{t}", getattr(self, t), 0.0, 1.0)
         check_range(f"{k}.pre_nms_top_k", self.pre_nms_top_k, 1)
         check_range(f"{k}.max_detections", self.max_detections, 1)

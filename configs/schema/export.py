@@ -1,7 +1,7 @@
 """``export``: ONNX export of both detectors and their reduced-precision variants.
 """
 from dataclasses import dataclass, field
-from typing import ClassVar, List
+from typing import ClassVar, List, Optional
 
 
 from runtime.schema_checks import check_choice, check_range, fail
@@ -48,6 +48,12 @@ class ExportConfig:
     tanet_ckpt: str = ""
     #: YOLO person checkpoint; empty: the newest ``last.pt`` under ``${work_dir}/train/yolo_person*/``.
     yolo_ckpt: str = ""
+    #: TANet-ped post-processing written into the ONNX metadata instead of the checkpoint's
+    #: ``detector.nms_iou`` / ``detector.vote_iou`` (``null``: the checkpoint's; a checkpoint from before box
+    #: voting existed has no ``vote_iou`` and gets the schema default). Choose them on val with
+    #: ``python -m evaluation.postprocess_sweep`` (no retraining needed).
+    nms_iou: Optional[float] = None
+    vote_iou: Optional[float] = None
     #: Folder of ``tanet_ped.onnx``, ``yolo_person.onnx``, ``runtime.json`` and ``export_report.json``.
     out_dir: str = "${work_dir}/export"
     #: ONNX opset of the exported graphs (pinned: the runtime is tested against it).
@@ -72,6 +78,9 @@ class ExportConfig:
         if parts != ["none"] and not all(p in MODEL_VARIANTS[1:] for p in parts):
             fail(f"{k}.quantize", self.quantize, f"expected none, or a '+' list of {list(MODEL_VARIANTS[1:])}")
         check_range(f"{k}.accuracy_frames", self.accuracy_frames, 0)
+        for n in ("nms_iou", "vote_iou"):
+            if getattr(self, n) is not None:
+                check_range(f"{k}.{n}", getattr(self, n), 0.0, 1.0)
         check_range(f"{k}.opset", self.opset, 18, 18)
         check_range(f"{k}.parity_tolerance", self.parity_tolerance, 0.0, lo_open=True)
         check_range(f"{k}.parity_samples", self.parity_samples, 0)
