@@ -5,7 +5,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping, Sequence, Tuple, Union
 
-__all__ = ["FrameAlignment", "align_frames", "as_frame_dict", "nan_to_none"]
+__all__ = ["FrameAlignment", "align_frames", "as_frame_dict", "nan_to_none", "export_and_split"]
 
 log = logging.getLogger(__name__)
 
@@ -70,3 +70,23 @@ def nan_to_none(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [nan_to_none(v) for v in obj]
     return obj
+
+
+def export_and_split(export_dir: Any, split_dir: Any) -> Tuple[Any, Any]:
+    """The exported TANet-ped (``runtime.detector3d.Detector3D`` of ``export_dir/tanet_ped.onnx``) and the
+    labelled frames of ``split_dir`` (``datasets.lidar_dataset.RobotSequenceSource`` over its robot-format
+    sequences); FileNotFoundError naming the missing file or folder."""
+    from pathlib import Path
+
+    from datasets.lidar_dataset import RobotSequenceSource
+    from datasets.robot_format import list_sequences
+    from runtime.detector3d import Detector3D
+
+    export_dir, split_dir = Path(export_dir), Path(split_dir)
+    onnx = export_dir / "tanet_ped.onnx"
+    if not onnx.is_file():
+        raise FileNotFoundError(f"{onnx}: no exported TANet-ped (run export.py)")
+    seqs = [split_dir / s for s in list_sequences(split_dir)]
+    if not seqs:
+        raise FileNotFoundError(f"{split_dir}: no robot-format sequence")
+    return Detector3D.from_onnx(onnx), RobotSequenceSource(seqs, split_dir.name, split_dir)

@@ -103,20 +103,11 @@ def _format(rep: Dict[str, Any]) -> str:
 
 def run(export_dir: Path, split_dir: Path, every: int, score: float) -> Dict[str, Any]:
     """Run the export's LiDAR detector over ``split_dir`` and summarise (see the module docstring)."""
-    from datasets.lidar_dataset import RobotSequenceSource
-    from datasets.robot_format import list_sequences
-    from runtime.detector3d import Detector3D
+    from evaluation._frames import export_and_split
 
-    onnx = export_dir / "tanet_ped.onnx"
-    if not onnx.is_file():
-        raise FileNotFoundError(f"{onnx}: no exported TANet-ped (run export.py)")
-    seqs = [split_dir / s for s in list_sequences(split_dir)]
-    if not seqs:
-        raise FileNotFoundError(f"{split_dir}: no robot-format sequence")
-    det = Detector3D.from_onnx(onnx)
+    det, src = export_and_split(export_dir, split_dir)
     det.params = replace(det.params, score_threshold=score)  # the export's own cut-off is usually higher
     pcr = np.asarray(det.grid.point_cloud_range, np.float64)
-    src = RobotSequenceSource(seqs, split_dir.name, split_dir)
     gts: List[np.ndarray] = []
     ious: List[np.ndarray] = []
     errs: List[np.ndarray] = []

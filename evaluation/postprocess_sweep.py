@@ -64,18 +64,9 @@ def sweep(raws: Sequence[Optional[Dict[str, np.ndarray]]], gts: Sequence[Tuple[n
 def run(export_dir: Path, split_dir: Path, grid: Sequence[Tuple[float, float]], every: int,
         score: float) -> List[Dict[str, float]]:
     """Raw outputs of ``export_dir``'s TANet-ped over ``split_dir`` (robot-format sequences), then :func:`sweep`."""
-    from datasets.lidar_dataset import RobotSequenceSource
-    from datasets.robot_format import list_sequences
-    from runtime.detector3d import Detector3D
+    from evaluation._frames import export_and_split
 
-    onnx = export_dir / "tanet_ped.onnx"
-    if not onnx.is_file():
-        raise FileNotFoundError(f"{onnx}: no exported TANet-ped (run export.py)")
-    seqs = [split_dir / s for s in list_sequences(split_dir)]
-    if not seqs:
-        raise FileNotFoundError(f"{split_dir}: no robot-format sequence")
-    det = Detector3D.from_onnx(onnx)
-    src = RobotSequenceSource(seqs, split_dir.name, split_dir)
+    det, src = export_and_split(export_dir, split_dir)
     raws, gts = [], []
     for i in tqdm(range(0, len(src), every), desc="raw outputs", unit="frame", disable=not sys.stderr.isatty()):
         points, labels = src.load(i)
