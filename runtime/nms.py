@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from .boxes import as_boxes
 from .iou import pair_iou_bev
 
-__all__ = ["nms_bev", "vote_boxes", "nms_2d", "iou_2d_xyxy"]
+__all__ = ["bev_overlaps", "nms_bev", "vote_boxes", "nms_2d", "iou_2d_xyxy"]
 
 
 def _sorted_order(scores: np.ndarray, n: int, iou_threshold: float, max_output: int | None) -> np.ndarray:
@@ -50,13 +50,28 @@ def _greedy(row: Callable[[int], np.ndarray], n: int, iou_threshold: float, limi
     return np.asarray(kept, dtype=np.int64)
 
 
+def bev_overlaps(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of ``boxes`` that can overlap in BEV and their rotated IoU, for :func:`nms_bev` and
+    :func:`vote_boxes` to share.
+
+    Args:
+        boxes: ``(N, 7)`` boxes (convention of :mod:`runtime.boxes`).
+    Returns:
+        ``(i, j, iou)``: ``i < j`` int64 sorted by ``i`` then ``j``, the pairs whose bounding circles meet (a k-d
+        tree on the centres), and their IoU (:func:`runtime.iou.pair_iou_bev`, ``iou_bev``'s arithmetic).
+    """
+    b = as_boxes(boxes)
+    i, j = _overlapping_pairs(b)
+    return i, j, pair_iou_bev(b[i], b[j])
+
+
 def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
-            max_output: int | None = None) -> np.ndarray:
+            max_output: int | None = None,
+            overlaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Rotated bird's-eye-view NMS.
 
-    Only pairs whose bounding circles meet can overlap, so those are found first (a k-d tree on the centres) and
-    the rotated IoU (:func:`runtime.iou.pair_iou_bev`: :func:`runtime.iou.iou_bev`'s arithmetic, pair by pair) is
-    computed for them alone; the greedy pass then walks each kept box's overlapping later candidates.
+    Only pairs whose bounding circles meet can overlap, so those are found first (:func:`bev_overlaps`) and
+    the greedy pass then walks each kept box's overlapping later candidates.
 
     Args:
         boxes: ``(N, 7)`` boxes (convention of :mod:`runtime.boxes`); only x, y, l, w, yaw matter.
@@ -64,6 +79,8 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
         iou_threshold: suppress boxes whose rotated BEV IoU (:func:`runtime.iou.iou_bev`) with a kept box
             exceeds this.
         max_output: keep at most this many (``None``: no limit).
+        overlaps: :func:`bev_overlaps` of ``boxes`` when already computed (``None``: computed here, on the
+            boxes in score order).
     Returns:
         ``(K,)`` int64 indices into ``boxes``, by descending score.
     """
@@ -72,9 +89,15 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
     limit = len(b) if max_output is None else min(int(max_output), len(b))
     if limit == 0:
         return np.zeros(0, dtype=np.int64)
-    ordered = b[order]
-    i, j = _overlapping_pairs(ordered)
-    iou = pair_iou_bev(ordered[i], ordered[j])
+    if overlaps is None:
+        i, j, iou = bev_overlaps(b[order])
+    else:  # the pairs of the input order, as positions in score order (earlier position first)
+        rank = np.empty(len(b), np.int64)
+        rank[order] = np.arange(len(b))
+        pi, pj, iou = rank[overlaps[0]], rank[overlaps[1]], overlaps[2]
+        i, j = np.minimum(pi, pj), np.maximum(pi, pj)
+        srt = np.lexsort((j, i))
+        i, j, iou = i[srt], j[srt], iou[srt]
     hit = iou > iou_threshold
     i, j = i[hit], j[hit]  # i < j: candidate j is suppressed if candidate i is kept
     starts = np.searchsorted(i, np.arange(len(b) + 1))
@@ -89,7 +112,8 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
     return order[np.asarray(kept, dtype=np.int64)]
 
 
-def vote_boxes(boxes: np.ndarray, scores: np.ndarray, keep: np.ndarray, vote_iou: float) -> np.ndarray:
+def vote_boxes(boxes: np.ndarray, scores: np.ndarray, keep: np.ndarray, vote_iou: float,
+               overlaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Box voting after the NMS: each kept box's centre and size averaged over the candidates that overlap it.
 
     A pedestrian box is nearly square in BEV and its yaw poorly observed, so one person often gets candidates
@@ -103,6 +127,7 @@ def vote_boxes(boxes: np.ndarray, scores: np.ndarray, keep: np.ndarray, vote_iou
         boxes: ``(N, 7)`` candidates (convention of :mod:`runtime.boxes`); scores: ``(N,)`` positive scores.
         keep: ``(K,)`` indices of the kept boxes (:func:`nms_bev`'s output).
         vote_iou: the overlap in (0, 1] that makes a candidate vote.
+        overlaps: :func:`bev_overlaps` of ``boxes`` when already computed (the NMS's; ``None``: computed here).
     Returns:
         ``(K, 7)`` the voted boxes, dtype of ``boxes``, in the order of ``keep``.
     """
@@ -116,8 +141,7 @@ def vote_boxes(boxes: np.ndarray, scores: np.ndarray, keep: np.ndarray, vote_iou
     out = np.array(boxes, copy=True).reshape(-1, 7)[keep]
     if len(keep) == 0:
         return out
-    i, j = _overlapping_pairs(b)
-    iou = pair_iou_bev(b[i], b[j])
+    i, j, iou = bev_overlaps(b) if overlaps is None else overlaps
     near = iou >= vote_iou
     i, j = i[near], j[near]
     row = np.full(len(b), -1, np.int64)

@@ -17,7 +17,7 @@ from scipy.special import expit
 
 from .box_coding import _wrap_yaw_float32, apply_direction, decode_boxes
 from .boxes import BOX_DIM
-from .nms import nms_bev, vote_boxes
+from .nms import bev_overlaps, nms_bev, vote_boxes
 from .voxelize import _fields_from_dict, _to_jsonable
 
 __all__ = ["PostProcess3DParams", "postprocess_3d", "postprocess_candidates"]
@@ -145,6 +145,7 @@ def postprocess_candidates(logits: np.ndarray, deltas: np.ndarray, dirs: np.ndar
     else:
         boxes = _wrap_yaw_float32(boxes)
     scores = scores[cand]
-    keep = nms_bev(boxes, scores, params.nms_iou, max_output=params.max_detections)
-    kept = boxes[keep] if params.vote_iou <= 0 else vote_boxes(boxes, scores, keep, params.vote_iou)
+    overlaps = bev_overlaps(boxes)  # candidates by descending score: the pairs nms_bev would compute itself
+    keep = nms_bev(boxes, scores, params.nms_iou, max_output=params.max_detections, overlaps=overlaps)
+    kept = boxes[keep] if params.vote_iou <= 0 else vote_boxes(boxes, scores, keep, params.vote_iou, overlaps)
     return kept, scores[keep].astype(np.float32)

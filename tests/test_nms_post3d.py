@@ -11,7 +11,7 @@ from scipy.special import expit
 from runtime.anchors import AnchorSpec, make_anchors
 from runtime.box_coding import decode_boxes
 from runtime.iou import iou_bev, pair_iou_bev
-from runtime.nms import iou_2d_xyxy, nms_2d, nms_bev, vote_boxes
+from runtime.nms import bev_overlaps, iou_2d_xyxy, nms_2d, nms_bev, vote_boxes
 from runtime.postprocess3d import PostProcess3DParams, postprocess_3d
 from runtime.voxelize import PillarGrid
 
@@ -97,6 +97,22 @@ def test_nms_bev_sparse_pairs_equal_the_full_matrix(n: int) -> None:
     a, b = boxes[: n - 1], boxes[1:]
     # equal up to the last bit: the clipped polygons' zero padding (and so the shoelace sum) depends on the batch
     np.testing.assert_allclose(pair_iou_bev(a, b), np.diag(iou_bev(a, b)), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("n", [40, 300])
+def test_shared_overlaps_give_the_same_nms_and_votes(n: int) -> None:
+    """nms_bev and vote_boxes with one bev_overlaps of the input (the post-processing's path) equal each computing
+    its own pairs, whether or not the input is already in score order."""
+    rng = np.random.default_rng(10 + n)
+    boxes, scores = _clustered_boxes(rng, n), rng.uniform(0.05, 1, n)
+    for order in (np.argsort(-scores, kind="stable"), rng.permutation(n)):
+        b, s = boxes[order], scores[order]
+        shared = bev_overlaps(b)
+        for thr in (0.1, 0.3, 0.5):
+            keep = nms_bev(b, s, thr, max_output=50)
+            np.testing.assert_array_equal(nms_bev(b, s, thr, max_output=50, overlaps=shared), keep)
+            np.testing.assert_allclose(vote_boxes(b, s, keep, 0.3, shared), vote_boxes(b, s, keep, 0.3),
+                                       rtol=1e-12, atol=1e-12)
 
 
 def test_nms_bev_identical_boxes_and_empty() -> None:

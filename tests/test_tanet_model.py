@@ -31,7 +31,7 @@ from models.tanet import (
     prepare_sample,
 )
 from models.tanet.attention import StackedTripleAttention
-from models.tanet.heads import to_anchor_major
+from models.tanet.heads import AnchorHead
 from models.tanet.loss import add_sin_difference, smooth_l1
 from models.tanet.scatter import PillarScatter
 from runtime.box_coding import decode_boxes, direction_target, encode_boxes
@@ -145,13 +145,23 @@ def test_grid_must_match_backbone_stride() -> None:
         TANetPed(nx=102, ny=100, num_points=10, num_anchors=2, arch=SMALL)
 
 
+def _anchor_major(conv_out: torch.Tensor, per_anchor: int) -> torch.Tensor:
+    """Reference layout: ``(B, R * K, H, W)`` conv output -> ``(B, H * W * R, K)``, anchor ``(iy * W + ix) * R + r``."""
+    return conv_out.permute(0, 2, 3, 1).reshape(conv_out.shape[0], -1, per_anchor)
+
+
 def test_head_order_matches_make_anchors(cfg: TANetPedConfig) -> None:
     """Channel r of cell (iy, ix) lands at flat index (iy * nx + ix) * R + r, where make_anchors puts that anchor."""
     R, ny, nx = 2, 100, 100
     iy, ix, r = np.meshgrid(np.arange(ny), np.arange(nx), np.arange(R), indexing="ij")
     code = torch.from_numpy((iy * 10_000 + ix * 10 + r).astype(np.float64))  # (ny, nx, R)
-    conv_out = code.permute(2, 0, 1).unsqueeze(0)  # (1, R, ny, nx), as a 1-class head emits it
-    flat = to_anchor_major(conv_out, 1)[0, :, 0].numpy()
+    # A head whose cls channel r copies input channel r (and box / dir read nothing) emits the code as it is.
+    head = AnchorHead(R, R, 2, 0.01).double()
+    with torch.no_grad():
+        head.conv.weight.zero_()
+        head.conv.bias.zero_()
+        head.conv.weight[:R, :, 0, 0] = torch.eye(R, dtype=torch.float64)
+        flat = head(code.permute(2, 0, 1).unsqueeze(0))["cls"][0].numpy()  # input (1, R, ny, nx)
     anchors = build_anchors(cfg, SMALL)
     k = np.arange(len(flat))
     got_iy, got_ix, got_r = flat // 10_000, (flat // 10) % 1000, flat % 10
@@ -159,6 +169,51 @@ def test_head_order_matches_make_anchors(cfg: TANetPedConfig) -> None:
     np.testing.assert_allclose(anchors[:, 0], -10 + (got_ix + 0.5) * 0.2, atol=1e-5)
     np.testing.assert_allclose(anchors[:, 1], -10 + (got_iy + 0.5) * 0.2, atol=1e-5)
     np.testing.assert_allclose(anchors[:, 6], np.asarray(cfg.anchor.rotations)[got_r.astype(int)], atol=1e-6)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_head_is_a_1x1_conv_in_anchor_major_order(channels_last: bool) -> None:
+    """The head's matrix product equals its weights applied as a 1x1 conv, split and laid out anchor-major."""
+    torch.manual_seed(0)
+    head = AnchorHead(12, 2, 2, 0.01)
+    x = torch.randn(2, 12, 6, 5)
+    ref = torch.nn.functional.conv2d(x, head.conv.weight, head.conv.bias)  # (2, 2 * (1 + 7 + 2), 6, 5)
+    if channels_last:
+        head = head.to(memory_format=torch.channels_last)
+        x = x.contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        out = head(x)
+    cls, box, dir_ = torch.split(ref, [2, 14, 4], dim=1)
+    torch.testing.assert_close(out["cls"], _anchor_major(cls, 1)[..., 0])
+    torch.testing.assert_close(out["box"], _anchor_major(box, 7))
+    torch.testing.assert_close(out["dir"], _anchor_major(dir_, 2))
+
+
+def test_bf16_autocast_runs_only_the_2d_part_in_bf16() -> None:
+    """Under CPU bfloat16 autocast (``trainer.cpu_bf16``) the pillar net computes in float32, the 2D part in
+    bfloat16, and every output is float32."""
+    model = TANetPed(nx=16, ny=16, num_points=20, num_anchors=2, arch=TANetArch.small(8)).eval()
+    f, m, mu, c = _random_pillars(np.random.default_rng(3), 40, 20, 16, 16)
+    dtypes = {}
+
+    def record(name: str):  # type: ignore[no-untyped-def]
+        def hook(mod, inp, out):  # type: ignore[no-untyped-def]
+            first = out[0] if isinstance(out, tuple) else out["cls"] if isinstance(out, dict) else out
+            dtypes[name] = first.dtype
+        return hook
+
+    for name in ("pillar_net", "backbone", "coarse_head", "fine_head"):
+        getattr(model, name).register_forward_hook(record(name))
+    with torch.no_grad():
+        ref = model(f, m, mu, c, 1)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = model(f, m, mu, c, 1)
+    assert dtypes == {"pillar_net": torch.float32, "backbone": torch.bfloat16, "coarse_head": torch.bfloat16,
+                      "fine_head": torch.bfloat16}
+    for k in OUTPUT_NAMES:
+        assert out[k].dtype == torch.float32
+        # the same function to bfloat16's precision (8 mantissa bits through the 2D part)
+        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.05)
 
 
 def test_scatter_places_pillars_and_ignores_empty_ones() -> None:

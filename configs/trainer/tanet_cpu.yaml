@@ -8,7 +8,10 @@
 # * at most 32 points per pillar (PointPillars' value; the paper's TANet keeps 100): 62 % of the points of a
 #   training sweep, the dense near-range pillars thinned;
 # * one intra-op thread beside the one DataLoader worker (two OpenMP threads spin against the worker on two
-#   cores; with OpenBLAS spinning in the worker the old preset fell from 2.0 to 1.4 steps/s).
+#   cores; with OpenBLAS spinning in the worker the old preset fell from 2.0 to 1.4 steps/s);
+# * bfloat16 autocast for the 2D part (backbone, PSA, heads; the pillar net stays float32: models/tanet/detector.py)
+#   with channels-last weights, oneDNN's AMX path: the training process 282 -> 191-222 ms a step, 3 000 steps in
+#   13 min 53 s instead of 19 min 12 s (docs/training.md, session 13). 3 200 steps keep it under 15 min.
 # Output stride 1 (anchors 0.2 m apart, IoU 0.5 / 0.35 as the paper): stride 2 (layer_strides [2, 2, 1],
 # upsample_strides [1, 2, 2], IoU 0.35 / 0.2) runs 1.5x more steps per second but its AP3D@0.50 stays near 0.5.
 # A trainer option that also narrows the network (TANet-ped only: with another detector `detector.arch` is an
@@ -19,13 +22,15 @@ defaults:
   - _self_
 
 trainer:
-  steps: 3000
-  eval_every: 1500
+  steps: 3200
+  eval_every: 1600
   ckpt_every: 500
   log_every: 50
   num_workers: 1
   num_threads: 1
   device: cpu
+  cpu_bf16: true
+  channels_last: true
 
 detector:
   max_points_per_pillar: 32

@@ -1,9 +1,11 @@
 """TANet-ped: the detector composed of the stacked triple attention, scatter, backbone, PSA and the heads."""
 from __future__ import annotations
 
-from typing import Dict, List, Tuple
+import contextlib
+from typing import ContextManager, Dict, List, Tuple
 
 import numpy as np
+import torch
 from torch import Tensor, nn
 
 from runtime.box_coding import decode_boxes
@@ -20,6 +22,13 @@ __all__ = ["OUTPUT_NAMES", "TANetPed", "TANetPedExport", "predict"]
 
 #: Output keys of :meth:`TANetPed.forward`, in the order :class:`TANetPedExport` returns them.
 OUTPUT_NAMES = ("cls", "box", "dir", "cls_fine", "box_fine", "dir_fine")
+
+
+def _full_precision(device_type: str) -> ContextManager[None]:
+    """Autocast switched off inside, where it is on; a no-op otherwise (so tracing and ONNX export are unchanged)."""
+    if torch.is_autocast_enabled(device_type):
+        return torch.autocast(device_type, enabled=False)
+    return contextlib.nullcontext()
 
 
 class TANetPed(nn.Module):
@@ -62,17 +71,19 @@ class TANetPed(nn.Module):
 
     def bev_features(self, features: Tensor, mask: Tensor, means: Tensor, coords: Tensor,
                      batch_size: int) -> Tensor:
-        """The pseudo-image ``(B, pillar_channels, ny, nx)`` (stacked TA + scatter)."""
-        return self.scatter(self.pillar_net(features, mask, means), coords, batch_size)
+        """The pseudo-image ``(B, pillar_channels, ny, nx)`` (stacked TA + scatter), float32 under autocast."""
+        with _full_precision(features.device.type):
+            pillars = self.pillar_net(features.float(), mask, means.float())
+        return self.scatter(pillars, coords, batch_size)
 
     def forward(self, features: Tensor, mask: Tensor, means: Tensor, coords: Tensor,
                 batch_size: int) -> Dict[str, Tensor]:
         """See the class docstring."""
         canvas = self.bev_features(features, mask, means, coords, batch_size)
         coarse_feat, blocks = self.backbone(canvas)
-        out = self.coarse_head(coarse_feat)
-        fine = self.fine_head(self.psa(coarse_feat, blocks))
-        out.update({f"{k}_fine": v for k, v in fine.items()})
+        fine_feat = self.psa(coarse_feat, blocks)
+        out = {k: v.float() for k, v in self.coarse_head(coarse_feat).items()}
+        out.update({f"{k}_fine": v.float() for k, v in self.fine_head(fine_feat).items()})
         return out
 
 

@@ -11,14 +11,9 @@ from typing import Dict
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
-__all__ = ["to_anchor_major", "AnchorHead"]
-
-
-def to_anchor_major(x: Tensor, per_anchor: int) -> Tensor:
-    """``(B, R * K, H, W)`` conv output -> ``(B, H * W * R, K)`` with anchor index ``(iy * W + ix) * R + r``."""
-    b = x.shape[0]
-    return x.permute(0, 2, 3, 1).reshape(b, -1, per_anchor)
+__all__ = ["AnchorHead"]
 
 
 class AnchorHead(nn.Module):
@@ -31,8 +26,10 @@ class AnchorHead(nn.Module):
     The three heads are one 1x1 conv with ``R * (1 + 7 + num_dir_bins)`` output channels (cls, then box, then
     dir), split after it: the same function as three convs, but one weight-gradient and one input-gradient pass
     in training instead of three (PyTorch runs a 1x1 conv of a small batch on one thread through its slow
-    im2col path, with a zeroed ``(B, C, H, W)`` input gradient per conv). Checkpoints of the three-conv layout
-    (``cls.*``, ``box.*``, ``dir.*``) load into it.
+    im2col path, with a zeroed ``(B, C, H, W)`` input gradient per conv). It is applied as a matrix product over
+    the channels of the ``(B, H, W, C)`` view (``F.linear``), which gives the anchor-major layout without a
+    permuted copy of the output when the input is channels-last, and stays on the fast GEMM path in training.
+    Checkpoints of the three-conv layout (``cls.*``, ``box.*``, ``dir.*``) load into it.
     """
 
     BOX_CODE_SIZE = 7
@@ -47,11 +44,13 @@ class AnchorHead(nn.Module):
 
     def forward(self, x: Tensor) -> Dict[str, Tensor]:
         """``(B, C, H, W)`` -> dict of ``(B, A)``, ``(B, A, 7)``, ``(B, A, num_dir_bins)``."""
-        cls, box, dir_ = torch.split(self.conv(x), self.splits, dim=1)
+        b = x.shape[0]
+        y = F.linear(x.permute(0, 2, 3, 1), self.conv.weight.flatten(1), self.conv.bias)  # (B, H, W, R * K)
+        cls, box, dir_ = torch.split(y, self.splits, dim=-1)
         return {
-            "cls": to_anchor_major(cls, 1)[..., 0],  # not squeeze(2): it exports as an ONNX If
-            "box": to_anchor_major(box, self.BOX_CODE_SIZE),
-            "dir": to_anchor_major(dir_, self.num_dir_bins),
+            "cls": cls.reshape(b, -1),
+            "box": box.reshape(b, -1, self.BOX_CODE_SIZE),
+            "dir": dir_.reshape(b, -1, self.num_dir_bins),
         }
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # type: ignore[no-untyped-def]
