@@ -15,7 +15,7 @@ import pytest
 import torch
 
 import configs
-from configs.schema import YoloAugmentConfig, YoloLossConfig
+from configs.schema import YoloAugmentConfig, YoloLossConfig, YoloPersonConfig
 from datasets.coco import CocoImageEntry, write_coco_json
 from datasets.sample import Boxes2D
 from datasets.yolo_augment import (YoloAugmenter, filter_boxes, hflip, hsv_jitter, letterbox_sample,
@@ -213,6 +213,34 @@ def _head_inputs(params: YoloParams, bsz: int = 1) -> List[torch.Tensor]:
         o[:, :, 4] = -4.0
         outs.append(o.reshape(bsz, -1, g, g).requires_grad_(True))
     return outs
+
+
+@pytest.mark.parametrize("neighbours", [False, True])
+def test_neighbour_cells_add_the_two_nearest_cells(neighbours: bool) -> None:
+    """A ground truth centred at (3.25, 3.75) cells of the stride-16 head is a positive (objectness target 1:
+    negative gradient at logit -4) in its own cell (col 3, row 3) and, with ``neighbour_cells``, in the nearest
+    horizontal (col 2) and vertical (row 4) neighbour; in no other cell."""
+    params = YoloParams.yolov4_tiny(input_size=128, scale_x_y=(2.0, 2.0))
+    crit = YoloLoss(params, YoloLossConfig(neighbour_cells=neighbours))
+    gt = torch.tensor([[52.0 - 16, 60.0 - 24, 52.0 + 16, 60.0 + 24]])  # centre (52, 60) px, 32 x 48
+    outs = _head_inputs(params)
+    total, logs = crit(outs, [gt], [torch.zeros(1, dtype=torch.long)], [torch.zeros(0, 4)])
+    total.backward()
+    grad = outs[0].grad.view(1, 3, 6, 8, 8)[0, :, 4]  # (anchor, row, col) objectness gradients, stride 16
+    positive = sorted({(int(r), int(c)) for _, r, c in torch.nonzero(grad < 0).tolist()})
+    assert positive == ([(3, 2), (3, 3), (4, 3)] if neighbours else [(3, 3)])
+    sel = crit.assign(gt[:, 2:] - gt[:, :2])[0]
+    assigned = sum(int(sel[list(m)].sum()) for m in params.masks)  # (head, anchor) pairs; anchor 3 is on both
+    assert float(logs["num_pos"]) == assigned * (3 if neighbours else 1)
+
+
+def test_neighbour_cells_need_scale_x_y_2() -> None:
+    with pytest.raises(ValueError, match="neighbour_cells.*scale_x_y"):
+        YoloPersonConfig(variant="yolov4-tiny", loss=YoloLossConfig(neighbour_cells=True))
+    cfg = YoloPersonConfig(variant="yolov4-tiny", scale_x_y=[2.0, 2.0], loss=YoloLossConfig(neighbour_cells=True))
+    assert cfg.params_overrides()["scale_x_y"] == (2.0, 2.0)
+    with pytest.raises(ValueError, match="scale_x_y"):
+        YoloPersonConfig(variant="yolov4-tiny", scale_x_y=[2.0])
 
 
 def test_ignore_thresh_and_ignore_regions_remove_objectness_loss() -> None:

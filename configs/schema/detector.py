@@ -325,6 +325,10 @@ class YoloLossConfig:
     box_weight: float = 0.05
     obj_weight: float = 1.0
     cls_weight: float = 0.5
+    #: Also assign a ground truth to the two neighbouring cells nearest its centre (one left or right, one above
+    #: or below; YOLOv5 / Scaled-YOLOv4): three times the positives. Their centres lie up to 1.5 cells away, so
+    #: every head needs ``detector.scale_x_y >= 2``.
+    neighbour_cells: bool = False
 
     def __post_init__(self) -> None:
         k = self.KEY
@@ -352,6 +356,10 @@ class YoloPersonConfig(DetectorConfig):
     #: has (yolov4: 9, yolov4-tiny: 6 pairs, in its cfg order); empty: the cfg's COCO anchors. Person-shaped ones:
     #: ``python -m datasets.yolo_anchors``.
     anchors: List[float] = field(default_factory=list)
+    #: Darknet's ``scale_x_y`` per head (``cx = (sigmoid(tx) k - (k - 1) / 2 + col) stride``), stride-ascending;
+    #: empty: the cfg's (1.05 for yolov4-tiny). 2 lets a cell predict centres up to 1.5 cells away
+    #: (``loss.neighbour_cells``). Travels in the ONNX metadata.
+    scale_x_y: List[float] = field(default_factory=list)
     #: Objectness x class score below which a box is dropped (Darknet's default detection threshold).
     conf_threshold: float = 0.25
     #: IoU of the per-class NMS (Darknet's default).
@@ -399,14 +407,30 @@ class YoloPersonConfig(DetectorConfig):
             check_len(f"{k}.anchors", self.anchors, 2 * len(YoloParams.for_variant(self.variant).anchors))
             if not all(math.isfinite(v) and v > 0 for v in self.anchors):
                 fail(f"{k}.anchors", list(self.anchors), "anchor sizes must be positive")
+        if self.scale_x_y:
+            from runtime.yolo_post import YoloParams
+
+            check_len(f"{k}.scale_x_y", self.scale_x_y, len(YoloParams.for_variant(self.variant).strides))
+            if not all(math.isfinite(v) and v >= 1.0 for v in self.scale_x_y):
+                fail(f"{k}.scale_x_y", list(self.scale_x_y), "each must be >= 1")
+        if self.loss.neighbour_cells:
+            from runtime.yolo_post import YoloParams
+
+            scales = self.scale_x_y or list(YoloParams.for_variant(self.variant).scale_x_y)
+            if min(scales) < 2.0:
+                fail(f"{k}.loss.neighbour_cells", True,
+                     f"needs {k}.scale_x_y >= 2 on every head (neighbour cells predict centres up to 1.5 cells "
+                     f"away), got {list(scales)}")
 
     def params_overrides(self) -> Dict[str, Any]:
         """Keyword overrides of ``runtime.yolo_post.YoloParams.for_variant`` this config sets (input size, NMS IoU,
-        anchors when given; the score threshold is the caller's: training and deployment use different ones)."""
+        anchors and scale_x_y when given; the score threshold is the caller's: training and deployment use different ones)."""
         out: Dict[str, Any] = {"num_classes": self.num_classes, "input_size": self.input_size, "nms_iou": self.nms_iou}
         if self.anchors:
             a = [float(v) for v in self.anchors]
             out["anchors"] = tuple(zip(a[0::2], a[1::2]))
+        if self.scale_x_y:
+            out["scale_x_y"] = tuple(float(v) for v in self.scale_x_y)
         return out
 
 

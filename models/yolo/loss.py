@@ -16,7 +16,10 @@ so the boxes the loss trains are the boxes the robot decodes (a test checks torc
   iou_t** (yolov4.cfg ``iou_thresh = 0.213``), among the anchors some head uses (``masks``). Anchors no head uses
   (anchor 0 of yolov4-tiny) are never assigned; a ground truth whose best anchor is unused and that no used
   anchor passes iou_t for gets the best used anchor instead (Darknet would drop it). Two ground truths in the
-  same cell and anchor: the later one wins (Darknet).
+  same cell and anchor: the later one wins (Darknet). With ``neighbour_cells`` (YOLOv5 / Scaled-YOLOv4) the
+  ground truth also goes, with the same anchors, to the two neighbouring cells nearest its centre (left or right
+  by its x offset in the cell, above or below by its y offset; none past the grid's edge): their predicted
+  centres reach it because ``scale_x_y >= 2`` lets a cell predict from -0.5 to 1.5 cells;
 * *box*: ``1 - CIoU(predicted box, ground truth)`` over the assigned predictions, mean, times ``box_weight``;
 * *objectness*: BCE with target 1 at assigned predictions and 0 elsewhere, **except** predictions (not assigned)
   whose box IoU with any ground truth of the image exceeds ``ignore_thresh`` (Darknet ``ignore_thresh = 0.7``)
@@ -171,6 +174,23 @@ class YoloLoss:
             sel[none, best_used[none]] = True
         return sel
 
+    def _cells(self, grid_xy: torch.Tensor, t_idx: torch.Tensor, g: int) -> List[Tuple[torch.Tensor, torch.Tensor]]:
+        """Cells ``(n, 2)`` (col, row) that predict the ground truths ``t_idx`` with centres ``grid_xy`` ``(n, 2)``
+        (grid units): their own cell, and with ``neighbour_cells`` the nearest horizontal and vertical neighbour
+        inside the ``g x g`` grid; one ``(cells, ground truth indices)`` pair per kind, the own cells last (where
+        a neighbour and another ground truth's own cell coincide, the own cell wins: the later entry does)."""
+        cell = grid_xy.floor().long().clamp(0, g - 1)
+        out: List[Tuple[torch.Tensor, torch.Tensor]] = []
+        if self.cfg.neighbour_cells:
+            frac = grid_xy - cell.to(grid_xy.dtype)
+            for axis in (0, 1):
+                step = torch.where(frac[:, axis] < 0.5, -1, 1)
+                nb = cell.clone()
+                nb[:, axis] += step
+                ok = (nb[:, axis] >= 0) & (nb[:, axis] < g)
+                out.append((nb[ok], t_idx[ok]))
+        return out + [(cell, t_idx)]
+
     def __call__(self, outputs: Sequence[torch.Tensor], boxes: Sequence[torch.Tensor], labels: Sequence[torch.Tensor],
                  ignore: Sequence[torch.Tensor]) -> Tuple[torch.Tensor, Dict[str, torch.Tensor]]:
         p, cfg = self.params, self.cfg
@@ -210,9 +230,9 @@ class YoloLoss:
                 t_idx = torch.nonzero(sel[:, a_global], as_tuple=False).flatten()
                 if len(t_idx) == 0:
                     continue
-                cell = (gxy[t_idx] / stride).floor().long().clamp(0, g - 1)
-                bi.append(gb[t_idx]); ai.append(torch.full_like(t_idx, a_local))
-                gi.append(cell[:, 0]); gj.append(cell[:, 1]); ti.append(t_idx)
+                for cell, t_c in self._cells(gxy[t_idx] / stride, t_idx, g):
+                    bi.append(gb[t_c]); ai.append(torch.full_like(t_c, a_local))
+                    gi.append(cell[:, 0]); gj.append(cell[:, 1]); ti.append(t_c)
             pos = torch.zeros(box.shape[:4], dtype=torch.bool, device=dev)
             if bi:
                 b_, a_, j_, i_, t_ = (torch.cat(v) for v in (bi, ai, gj, gi, ti))
