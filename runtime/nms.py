@@ -91,6 +91,8 @@ def nms_bev(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
         return np.zeros(0, dtype=np.int64)
     if overlaps is None:
         i, j, iou = bev_overlaps(b[order])
+    elif np.array_equal(order, np.arange(len(b))):  # already in score order (the post-processing's case)
+        i, j, iou = overlaps
     else:  # the pairs of the input order, as positions in score order (earlier position first)
         rank = np.empty(len(b), np.int64)
         rank[order] = np.arange(len(b))

@@ -407,20 +407,19 @@ class YoloPersonConfig(DetectorConfig):
             check_len(f"{k}.anchors", self.anchors, 2 * len(YoloParams.for_variant(self.variant).anchors))
             if not all(math.isfinite(v) and v > 0 for v in self.anchors):
                 fail(f"{k}.anchors", list(self.anchors), "anchor sizes must be positive")
-        if self.scale_x_y:
+        if self.scale_x_y or self.loss.neighbour_cells:
             from runtime.yolo_post import YoloParams
 
-            check_len(f"{k}.scale_x_y", self.scale_x_y, len(YoloParams.for_variant(self.variant).strides))
-            if not all(math.isfinite(v) and v >= 1.0 for v in self.scale_x_y):
-                fail(f"{k}.scale_x_y", list(self.scale_x_y), "each must be >= 1")
-        if self.loss.neighbour_cells:
-            from runtime.yolo_post import YoloParams
-
-            scales = self.scale_x_y or list(YoloParams.for_variant(self.variant).scale_x_y)
-            if min(scales) < 2.0:
+            cfg_scales = list(YoloParams.for_variant(self.variant).scale_x_y)
+            if self.scale_x_y:
+                check_len(f"{k}.scale_x_y", self.scale_x_y, len(cfg_scales))
+                if not all(math.isfinite(v) and v >= 1.0 for v in self.scale_x_y):
+                    fail(f"{k}.scale_x_y", list(self.scale_x_y), "each must be >= 1")
+            scales = list(self.scale_x_y) or cfg_scales
+            if self.loss.neighbour_cells and min(scales) < 2.0:
                 fail(f"{k}.loss.neighbour_cells", True,
                      f"needs {k}.scale_x_y >= 2 on every head (neighbour cells predict centres up to 1.5 cells "
-                     f"away), got {list(scales)}")
+                     f"away), got {scales}")
 
     def params_overrides(self) -> Dict[str, Any]:
         """Keyword overrides of ``runtime.yolo_post.YoloParams.for_variant`` this config sets (input size, NMS IoU,
