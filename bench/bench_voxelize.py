@@ -87,7 +87,7 @@ def main() -> None:
                       cfg.max_pillars, cfg.point_sampling)
     spec = AnchorSpec((cfg.anchor.l, cfg.anchor.w, cfg.anchor.h), tuple(cfg.anchor.rotations), cfg.anchor_z_centre)
     params = PostProcess3DParams(score_threshold=cfg.score_threshold, nms_iou=cfg.nms_iou, vote_iou=cfg.vote_iou,
-                                 **_BENCH_ONLY)
+                                 iou_alpha=cfg.iou_score_alpha, **_BENCH_ONLY)
     rng = np.random.default_rng(0)
     cloud = _cloud(rng)
     anchors = make_anchors(grid, spec, stride=1).reshape(-1, 7)  # 100 x 100 x 2

@@ -82,7 +82,7 @@ def _finish(tmp: Path, final: Path, parity: Any) -> None:
 
 def export_tanet(conf: Config, ckpt_path: Path, out_dir: Path) -> Dict[str, Any]:
     """Export one TANet-ped checkpoint to ``out_dir/tanet_ped.onnx``; returns its report entry."""
-    from runtime.detector3d import INPUT_NAMES, OUTPUT_NAMES, Detector3D
+    from runtime.detector3d import INPUT_NAMES, Detector3D
 
     from .export_tanet import example_inputs, export_tanet_onnx, load_tanet
     from .parity import simulate_val_frames, tanet_parity
@@ -98,7 +98,7 @@ def export_tanet(conf: Config, ckpt_path: Path, out_dir: Path) -> Dict[str, Any]
     info = export_info(ckpt, ckpt_path, conf.export.opset)
     det = dataclasses.replace(tanet.det, **{n: getattr(conf.export, n) for n in ("nms_iou", "vote_iou")
                                             if getattr(conf.export, n) is not None})
-    meta = tanet_meta(det, tanet.arch.total_stride, conf.runtime, info, INPUT_NAMES, OUTPUT_NAMES)
+    meta = tanet_meta(det, tanet.arch.total_stride, conf.runtime, info, INPUT_NAMES, tanet.model.output_names)
     write_metadata(tmp, meta.to_metadata())
     onnx_cfg = conf.runtime.onnx
     detector = Detector3D.from_onnx(tmp, onnx_cfg.intra_op_threads, onnx_cfg.inter_op_threads, onnx_cfg.providers)

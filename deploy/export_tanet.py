@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from configs.schema import TANetPedConfig
-from runtime.detector3d import INPUT_NAMES, OUTPUT_NAMES
+from runtime.detector3d import INPUT_NAMES, OPTIONAL_OUTPUT_NAMES, OUTPUT_NAMES
 
 from .checkpoints import CheckpointError, detector_config, load_weights
 
@@ -112,13 +112,15 @@ def export_tanet_onnx(tanet: TorchTANet, out_path: str | Path, opset: int,
     """Trace ``TANetPedExport(model, batch_size=1)`` on ``inputs`` and write ``out_path`` (no metadata yet).
 
     Inputs ``features (P, T, 10) float32, mask (P, T) bool, means (P, 3) float32, coords (P, 3) int64``,
-    ``P`` dynamic; outputs :data:`runtime.detector3d.OUTPUT_NAMES`.
+    ``P`` dynamic; outputs :data:`runtime.detector3d.OUTPUT_NAMES` (and ``iou_fine`` for a model with an IoU
+    branch: ``tanet.model.output_names``).
     """
-    from models.tanet import OUTPUT_NAMES as MODEL_OUTPUTS
     from models.tanet import TANetPedExport
 
-    if tuple(MODEL_OUTPUTS) != tuple(OUTPUT_NAMES):
-        raise RuntimeError(f"models.tanet OUTPUT_NAMES {MODEL_OUTPUTS} != runtime.detector3d's {OUTPUT_NAMES}")
+    names = tuple(tanet.model.output_names)
+    if names[:len(OUTPUT_NAMES)] != OUTPUT_NAMES or not set(names[len(OUTPUT_NAMES):]) <= set(OPTIONAL_OUTPUT_NAMES):
+        raise RuntimeError(f"models.tanet outputs {names} do not match runtime.detector3d's {OUTPUT_NAMES} + "
+                           f"optional {OPTIONAL_OUTPUT_NAMES}")
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     wrapper = TANetPedExport(tanet.model, batch_size=1).eval()
@@ -126,7 +128,7 @@ def export_tanet_onnx(tanet: TorchTANet, out_path: str | Path, opset: int,
     with warnings.catch_warnings(), torch.no_grad(), _plain_scatter_reduce(int(opset)):
         warnings.simplefilter("ignore")  # TracerWarnings about python ints; the batch size is fixed on purpose
         torch.onnx.export(wrapper, args, str(out_path), input_names=list(INPUT_NAMES),
-                          output_names=list(OUTPUT_NAMES), opset_version=int(opset), dynamo=False,
+                          output_names=list(names), opset_version=int(opset), dynamo=False,
                           dynamic_axes={k: {0: "P"} for k in INPUT_NAMES}, do_constant_folding=True)
     log.info("%s: TANet-ped graph written (opset %d, traced with P=%d, %.1f MB)", out_path, opset,
              len(inputs["features"]), out_path.stat().st_size / 1e6)

@@ -34,13 +34,16 @@ from .points import clean_points
 from .postprocess3d import PostProcess3DParams, postprocess_candidates
 from .voxelize import PillarBuffers, PillarGrid, decorate, pillar_means, voxelize
 
-__all__ = ["OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range", "decode_tanet_outputs"]
+__all__ = ["OUTPUT_NAMES", "OPTIONAL_OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range", "decode_tanet_outputs"]
 
 log = logging.getLogger(__name__)
 
 #: Graph inputs and outputs of the exported TANet-ped (outputs as ``models.tanet.detector.OUTPUT_NAMES``).
 INPUT_NAMES = ("features", "mask", "means", "coords")
 OUTPUT_NAMES = ("cls", "box", "dir", "cls_fine", "box_fine", "dir_fine")
+#: Outputs a graph has only with some options: ``iou_fine`` ``(1, A)``, the IoU branch's logits
+#: (``detector.iou_score_alpha > 0``; the scores are rectified with them, ``runtime.postprocess3d.anchor_scores``).
+OPTIONAL_OUTPUT_NAMES = ("iou_fine",)
 
 
 def crop_to_range(points: np.ndarray, point_cloud_range: Sequence[float]) -> np.ndarray:
@@ -83,7 +86,8 @@ def decode_tanet_outputs(outputs: Mapping[str, np.ndarray], anchors: np.ndarray,
     """Detections of a batch-of-one output (``models.tanet.detector.predict`` in numpy).
 
     Args:
-        outputs: at least ``box (1, A, 7)``, ``cls_fine (1, A)``, ``box_fine (1, A, 7)``, ``dir_fine (1, A, bins)``.
+        outputs: at least ``box (1, A, 7)``, ``cls_fine (1, A)``, ``box_fine (1, A, 7)``, ``dir_fine (1, A, bins)``,
+            and ``iou_fine (1, A)`` when ``params.iou_alpha > 0``.
         anchors: ``(A, 7)`` float32.
     Returns:
         ``boxes (K, 7) float32`` (LiDAR frame, centre z, yaw in [-pi, pi)) and ``scores (K,) float32``.
@@ -101,7 +105,8 @@ def decode_tanet_outputs(outputs: Mapping[str, np.ndarray], anchors: np.ndarray,
         with np.errstate(over="ignore", invalid="ignore"):
             return decode_boxes(box[idx], anchors[idx])
 
-    return postprocess_candidates(logits, fine, dirs, coarse, params)
+    iou = outputs.get("iou_fine")
+    return postprocess_candidates(logits, fine, dirs, coarse, params, None if iou is None else np.asarray(iou[0]))
 
 
 class Detector3D:
@@ -124,6 +129,11 @@ class Detector3D:
         if tuple(meta.input_names) != INPUT_NAMES or not set(OUTPUT_NAMES) <= set(meta.output_names):
             raise ModelFileError(f"{path}: graph inputs {meta.input_names} / outputs {meta.output_names}, expected "
                                  f"{INPUT_NAMES} / {OUTPUT_NAMES}")
+        #: The graph outputs run for each cloud: the base ones and the optional ones this graph has.
+        self.output_names = OUTPUT_NAMES + tuple(n for n in OPTIONAL_OUTPUT_NAMES if n in meta.output_names)
+        if self.params.iou_alpha > 0 and "iou_fine" not in self.output_names:
+            raise ModelFileError(f"{path}: the metadata sets iou_alpha={self.params.iou_alpha} but the graph has no "
+                                 f"iou_fine output")
         shapes = {o.name: o.shape for o in session.get_outputs()}
         n = shapes.get("cls", [None, None])[-1]
         if isinstance(n, int) and n != len(self.anchors):
@@ -157,8 +167,8 @@ class Detector3D:
             self.last_pillars_dropped = self._buffers.last_pillars_dropped
             if inputs is None:
                 return None
-            outs = self.session.run(list(OUTPUT_NAMES), inputs)
-        return dict(zip(OUTPUT_NAMES, outs))
+            outs = self.session.run(list(self.output_names), inputs)
+        return dict(zip(self.output_names, outs))
 
     def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Detect pedestrians in one sweep ``(N, 4)`` float32 x, y, z, intensity (LiDAR frame, metres).

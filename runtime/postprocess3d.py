@@ -1,6 +1,6 @@
 """TANet-ped head outputs -> 3D boxes (numpy only; identical in training evaluation and on the robot).
 
-Pipeline for one frame: sigmoid scores -> keep ``score >= score_threshold`` -> the ``pre_nms_top_k`` best ->
+Pipeline for one frame: sigmoid scores (IoU-rectified when the model has an IoU branch: ``iou_alpha``) -> keep ``score >= score_threshold`` -> the ``pre_nms_top_k`` best ->
 decode (:func:`runtime.box_coding.decode_boxes`) -> direction fix (:func:`runtime.box_coding.apply_direction`)
 -> rotated BEV NMS (:func:`runtime.nms.nms_bev`) -> at most ``max_detections`` -> box voting
 (:func:`runtime.nms.vote_boxes`, when ``vote_iou > 0``). Candidates whose decoded box is not finite (NaN/inf from
@@ -20,7 +20,7 @@ from .boxes import BOX_DIM
 from .nms import bev_overlaps, nms_bev, vote_boxes
 from .voxelize import _fields_from_dict, _to_jsonable
 
-__all__ = ["PostProcess3DParams", "postprocess_3d", "postprocess_candidates"]
+__all__ = ["PostProcess3DParams", "anchor_scores", "postprocess_3d", "postprocess_candidates"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,10 @@ class PostProcess3DParams:
         vote_iou: box voting (in [0, 1]; 0: off): each kept box's centre and size become the score-weighted mean
             over the candidates (those above ``score_threshold`` among the ``pre_nms_top_k``) whose BEV IoU with it
             is at least this; its score and yaw stay. Metadata written before the field existed loads as 0.
+        iou_alpha: IoU-aware scoring (in [0, 1); 0: off): with the fine head's IoU logits ``u`` the score of an
+            anchor is ``sigmoid(c) ** (1 - iou_alpha) * sigmoid(u) ** iou_alpha`` (CIA-SSD / AFDetV2's
+            rectification: a box the network expects to fit well ranks above an equally confident poor fit).
+            Metadata written before the field existed loads as 0.
     """
 
     score_threshold: float
@@ -46,15 +50,18 @@ class PostProcess3DParams:
     dir_offset: float
     num_dir_bins: int
     vote_iou: float
+    iou_alpha: float
 
     def __post_init__(self) -> None:
         for name, cast in (("score_threshold", float), ("nms_iou", float), ("pre_nms_top_k", int),
                            ("max_detections", int), ("dir_offset", float), ("num_dir_bins", int),
-                           ("vote_iou", float)):
+                           ("vote_iou", float), ("iou_alpha", float)):
             object.__setattr__(self, name, cast(getattr(self, name)))
         if not all(0.0 <= v <= 1.0 for v in (self.score_threshold, self.nms_iou, self.vote_iou)):
             raise ValueError(f"PostProcess3DParams: score_threshold, nms_iou and vote_iou must lie in [0, 1], got "
                              f"{self.score_threshold}, {self.nms_iou}, {self.vote_iou}")
+        if not 0.0 <= self.iou_alpha < 1.0:
+            raise ValueError(f"PostProcess3DParams: iou_alpha must lie in [0, 1), got {self.iou_alpha}")
         if self.pre_nms_top_k < 1 or self.max_detections < 0 or self.num_dir_bins < 1:
             raise ValueError(f"PostProcess3DParams: need pre_nms_top_k >= 1, max_detections >= 0, "
                              f"num_dir_bins >= 1, got {self}")
@@ -67,10 +74,10 @@ class PostProcess3DParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PostProcess3DParams":
-        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError (a missing ``vote_iou``,
-        metadata older than box voting, is 0: off)."""
-        if isinstance(d, Mapping) and "vote_iou" not in d:
-            d = {**d, "vote_iou": 0.0}
+        """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError (a missing ``vote_iou`` or
+        ``iou_alpha``, metadata older than box voting or IoU-aware scoring, is 0: off)."""
+        if isinstance(d, Mapping):
+            d = {"vote_iou": 0.0, "iou_alpha": 0.0, **d}
         return cls(**_fields_from_dict(cls, d))
 
 
@@ -108,8 +115,24 @@ def _top_candidates(scores: np.ndarray, threshold: float, top_k: int) -> np.ndar
     return idx[np.argsort(-scores[idx], kind="stable")]
 
 
+def anchor_scores(logits: np.ndarray, iou_logits: np.ndarray | None, iou_alpha: float) -> np.ndarray:
+    """Per-anchor scores ``(A,)`` float64 in [0, 1]: ``sigmoid(logits)``, IoU-rectified when ``iou_alpha > 0``
+    (``sigmoid(logits) ** (1 - a) * sigmoid(iou_logits) ** a``). ValueError when ``iou_alpha > 0`` but the model
+    gave no IoU logits, or their count differs."""
+    scores = expit(np.asarray(logits, np.float64).reshape(-1))
+    if iou_alpha <= 0.0:
+        return scores
+    if iou_logits is None:
+        raise ValueError(f"iou_alpha={iou_alpha} needs the fine head's IoU logits (the model has no IoU branch)")
+    iou = expit(np.asarray(iou_logits, np.float64).reshape(-1))
+    if len(iou) != len(scores):
+        raise ValueError(f"anchor_scores: {len(scores)} class logits but {len(iou)} IoU logits")
+    return scores ** (1.0 - iou_alpha) * iou ** iou_alpha
+
+
 def postprocess_3d(cls_logits: np.ndarray, box_deltas: np.ndarray, dir_logits: np.ndarray | None,
-                   anchors: np.ndarray, params: PostProcess3DParams) -> tuple[np.ndarray, np.ndarray]:
+                   anchors: np.ndarray, params: PostProcess3DParams,
+                   iou_logits: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Detections of one frame from the head outputs.
 
     Args:
@@ -118,22 +141,23 @@ def postprocess_3d(cls_logits: np.ndarray, box_deltas: np.ndarray, dir_logits: n
         dir_logits: ``(A, num_dir_bins)`` direction logits, or ``None`` (no direction head: yaw only wrapped).
         anchors: ``(A, 7)`` e.g. ``make_anchors(grid, spec, stride).reshape(-1, 7)`` (or unflattened).
         params: thresholds and limits.
+        iou_logits: ``(A,)`` the IoU branch's logits (needed when ``params.iou_alpha > 0``, else ignored).
     Returns:
         ``boxes`` ``(K, 7)`` float32 (LiDAR frame, yaw in ``[-pi, pi)``) and ``scores`` ``(K,)`` float32, by
         descending score, ``K <= max_detections``.
     """
     logits, deltas, dirs, anchors_flat = _flat_inputs(cls_logits, box_deltas, dir_logits, anchors,
                                                       params.num_dir_bins)
-    return postprocess_candidates(logits, deltas, dirs, lambda cand: anchors_flat[cand], params)
+    return postprocess_candidates(logits, deltas, dirs, lambda cand: anchors_flat[cand], params, iou_logits)
 
 
 def postprocess_candidates(logits: np.ndarray, deltas: np.ndarray, dirs: np.ndarray | None,
-                           anchors_of: Callable[[np.ndarray], np.ndarray], params: PostProcess3DParams
-                           ) -> tuple[np.ndarray, np.ndarray]:
+                           anchors_of: Callable[[np.ndarray], np.ndarray], params: PostProcess3DParams,
+                           iou_logits: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`postprocess_3d` on flat inputs ``(A,)``, ``(A, 7)``, ``(A, bins)`` whose anchors are only needed at
     the candidates: ``anchors_of(idx)`` gives the ``(len(idx), 7)`` anchors of those anchor indices (so anchors
     that are themselves decoded boxes, TANet's coarse stage, are decoded for the candidates alone)."""
-    scores = expit(logits.astype(np.float64))
+    scores = anchor_scores(logits, iou_logits, params.iou_alpha)
     cand = _top_candidates(scores, params.score_threshold, params.pre_nms_top_k)
     if len(cand) == 0 or params.max_detections == 0:
         return np.zeros((0, BOX_DIM), np.float32), np.zeros(0, np.float32)

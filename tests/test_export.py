@@ -285,7 +285,8 @@ def test_runtime_detectors_match_torch_predict(exported: Dict[str, Any], child: 
     det3 = exported["det3"]
     params3 = PostProcess3DParams(score_threshold=exported["thr3"], nms_iou=det3.nms_iou,
                                   pre_nms_top_k=det3.pre_nms_top_k, max_detections=det3.max_detections,
-                                  dir_offset=det3.dir_offset, num_dir_bins=det3.num_dir_bins, vote_iou=det3.vote_iou)
+                                  dir_offset=det3.dir_offset, num_dir_bins=det3.num_dir_bins, vote_iou=det3.vote_iou,
+                                  iou_alpha=det3.iou_score_alpha)
     anchors = build_anchors(det3, build_arch(det3))
     total = 0
     for i, cloud in enumerate(exported["clouds"]):

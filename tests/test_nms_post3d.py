@@ -207,7 +207,7 @@ def test_nms_argument_errors() -> None:
 GRID = PillarGrid((0.2, 0.2, 3.0), (-10.0, -10.0, -0.6, 10.0, 10.0, 2.4), 100, 12000, "first")
 SPEC = AnchorSpec((0.8, 0.6, 1.73), (0.0, np.pi / 2), -0.5 + 1.73 / 2)
 PARAMS = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=100, max_detections=50,
-                             dir_offset=np.pi / 4, num_dir_bins=2, vote_iou=0.0)
+                             dir_offset=np.pi / 4, num_dir_bins=2, vote_iou=0.0, iou_alpha=0.0)
 
 
 def _with(**changes: float) -> PostProcess3DParams:
@@ -343,7 +343,7 @@ def test_decode_at_candidates_equals_decoding_every_anchor(logit_mean: float) ->
            "box_fine": rng.normal(0, 0.1, (1, n, 7)).astype(np.float32),
            "dir_fine": rng.normal(0, 1, (1, n, 2)).astype(np.float32)}
     params = PostProcess3DParams(score_threshold=0.5, nms_iou=0.5, pre_nms_top_k=1000, max_detections=100,
-                                 dir_offset=float(np.pi / 4), num_dir_bins=2, vote_iou=0.3)
+                                 dir_offset=float(np.pi / 4), num_dir_bins=2, vote_iou=0.3, iou_alpha=0.0)
     coarse = decode_boxes(out["box"][0], anchors)
     ref = postprocess_3d(out["cls_fine"][0], out["box_fine"][0], out["dir_fine"][0], coarse, params)
     got = decode_tanet_outputs(out, anchors, params)

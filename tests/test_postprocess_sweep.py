@@ -31,7 +31,7 @@ def test_sweep_a_duplicate_costs_precision_until_the_nms_removes_it() -> None:
     raw["dir_fine"][0, :, 0] = 1.0
     gt = anchors[cell][None].astype(np.float32)
     params = PostProcess3DParams(score_threshold=0.05, nms_iou=0.5, pre_nms_top_k=100, max_detections=50,
-                                 dir_offset=np.pi / 4, num_dir_bins=2, vote_iou=0.0)
+                                 dir_offset=np.pi / 4, num_dir_bins=2, vote_iou=0.0, iou_alpha=0.0)
     rows = sweep([raw] * 3, [(gt, np.zeros(1, bool))] * 3, anchors, params, [(0.5, 0.0), (0.3, 0.0), (0.3, 0.3)])
     assert rows[0]["precision@0.25/roi10"] == pytest.approx(0.5) and rows[0]["recall@0.25/roi10"] == 1.0
     assert rows[1]["precision@0.25/roi10"] == pytest.approx(1.0) and rows[1]["recall@0.25/roi10"] == 1.0

@@ -44,7 +44,8 @@ RUN_HASH_EXCLUDE = ("work_dir", "data_root", "split", "dataset.root", "dataset.k
 #: Keys (dotted) added after runs were measured, left out of the run hash while they hold these values, which
 #: train exactly as the code did before the key existed (EMA off: nothing averaged, nothing else changes). So a
 #: run folder made before the key keeps its hash; any other value enters the hash as usual.
-RUN_HASH_NEUTRAL: Mapping[str, Any] = {"trainer.ema_decay": 0.0, "trainer.ema_ramp_steps": 2000}
+RUN_HASH_NEUTRAL: Mapping[str, Any] = {"trainer.ema_decay": 0.0, "trainer.ema_ramp_steps": 2000,
+                                       "detector.iou_score_alpha": 0.0, "detector.loss.iou_weight": None}
 
 PathLike = Union[str, os.PathLike]
 

@@ -39,8 +39,8 @@ from datasets.augment import AugmentConfig, augment, filter_range
 from datasets.gt_database import GTDatabase
 from datasets.lidar_dataset import LidarFrameDataset, build_lidar_frames, load_or_build_gt_database
 from evaluation.detection3d import evaluate_detections
-from models.tanet import (TANetArch, TANetLoss, TargetAssigner, build_anchors, build_assigner, build_grid,
-                          build_postprocess_params, build_tanet_from_config, build_targets, collate_samples,
+from models.tanet import (IOU_OUTPUT, TANetArch, TANetLoss, TargetAssigner, build_anchors, build_assigner,
+                          build_grid, build_postprocess_params, build_tanet_from_config, build_targets, collate_samples,
                           compact_targets, predict, prepare_sample)
 from runtime.boxes import bev_corners
 from runtime.postprocess3d import PostProcess3DParams
@@ -60,9 +60,11 @@ _TB_IMAGES = 2
 
 
 def build_arch(det: TANetPedConfig) -> TANetArch:
-    """The paper's :class:`TANetArch` with ``det.arch``'s non-None fields and ``det.num_dir_bins``."""
+    """The paper's :class:`TANetArch` with ``det.arch``'s non-None fields, ``det.num_dir_bins`` and an IoU branch
+    when ``det.iou_score_alpha > 0``."""
     try:
-        return dataclasses.replace(TANetArch(), **det.arch.overrides(), num_dir_bins=det.num_dir_bins)
+        return dataclasses.replace(TANetArch(), **det.arch.overrides(), num_dir_bins=det.num_dir_bins,
+                                   iou_branch=det.iou_score_alpha > 0)
     except ValueError as e:
         raise ValueError(f"detector.arch={det.arch.overrides()}: {e}") from None
 
@@ -311,7 +313,7 @@ class TANetPedTask(Task):
 
     def _loss_terms(self, preds: Dict[str, torch.Tensor], batch: Dict[str, Any]) -> Dict[str, torch.Tensor]:
         targets = build_targets(self.assigner, self.anchors, preds["box"], batch["gt_boxes"], batch["gt_ignore"],
-                                batch.get("coarse_targets"))
+                                batch.get("coarse_targets"), preds["box_fine"] if IOU_OUTPUT in preds else None)
         return self.criterion(preds, targets)
 
     def loss(self, model: nn.Module, batch: Dict[str, Any]) -> Tuple[torch.Tensor, Dict[str, Scalar]]:

@@ -96,6 +96,8 @@ class TANetLossConfig:
     box_weight: Optional[float] = None
     dir_weight: Optional[float] = None
     fine_weight: Optional[float] = None
+    #: Weight of the IoU branch's loss (only with ``detector.iou_score_alpha > 0``; TANetLoss's default 1).
+    iou_weight: Optional[float] = None
 
     def overrides(self) -> Dict[str, Any]:
         """The fields that are set, as ``TANetLoss`` keyword arguments."""
@@ -198,6 +200,12 @@ class TANetPedConfig(DetectorConfig):
     #: score-weighted mean of the candidates with BEV IoU >= this with it. Chosen with ``nms_iou`` on the
     #: simulator val split (docs/training.md, "Duplicates and box voting").
     vote_iou: float = 0.3
+    #: IoU-aware scoring (0: off, the thesis's model). Above 0 the fine head gets an IoU branch, trained on the 3D
+    #: IoU of each positive's box with its pedestrian, and a detection's score becomes
+    #: ``cls ** (1 - a) * iou ** a`` (``runtime.postprocess3d.anchor_scores``), so boxes that fit rank first
+    #: (AP3D@0.5). In [0, 1); changes the network (a checkpoint trained without it cannot use it). Travels in the
+    #: ONNX metadata.
+    iou_score_alpha: float = 0.0
     #: Score threshold of the detections that enter the AP computation (low, so the whole precision/recall
     #: curve is seen); precision and recall are reported at ``score_threshold``.
     eval_score_threshold: float = 0.05
@@ -264,6 +272,7 @@ class TANetPedConfig(DetectorConfig):
         for t in ("matched_threshold", "unmatched_threshold", "score_threshold", "nms_iou", "eval_score_threshold",
                   "vote_iou"):
             check_range(f"{k}.{t}", getattr(self, t), 0.0, 1.0)
+        check_range(f"{k}.iou_score_alpha", self.iou_score_alpha, 0.0, 1.0, hi_open=True)
         check_range(f"{k}.pre_nms_top_k", self.pre_nms_top_k, 1)
         check_range(f"{k}.max_detections", self.max_detections, 1)
         check_range(f"{k}.num_dir_bins", self.num_dir_bins, 1)

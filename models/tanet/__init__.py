@@ -10,12 +10,12 @@ from .arch import TANetArch
 from .batching import PillarBatch, PillarSample, collate_samples, prepare_sample
 from .build import (build_anchor_spec, build_anchors, build_assigner, build_grid, build_postprocess_params,
                     build_tanet_from_config)
-from .detector import OUTPUT_NAMES, TANetPed, TANetPedExport, predict
+from .detector import IOU_OUTPUT, OUTPUT_NAMES, TANetPed, TANetPedExport, predict
 from .loss import TANetLoss
 from .targets import AssignedTargets, TargetAssigner, assign_targets, build_targets, compact_targets, fine_targets
 
 __all__ = [
-    "TANetArch", "TANetPed", "TANetPedExport", "OUTPUT_NAMES", "predict", "TANetLoss",
+    "TANetArch", "TANetPed", "TANetPedExport", "OUTPUT_NAMES", "IOU_OUTPUT", "predict", "TANetLoss",
     "AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets", "compact_targets",
     "PillarBatch", "PillarSample", "collate_samples", "prepare_sample",
     "build_grid", "build_anchor_spec", "build_anchors", "build_tanet_from_config", "build_postprocess_params",

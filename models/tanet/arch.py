@@ -34,6 +34,8 @@ class TANetArch:
         bn_eps: BatchNorm epsilon (SECOND/PointPillars: 1e-3).
         bn_momentum: BatchNorm momentum (SECOND/PointPillars: 0.01).
         cls_prior: Initial foreground probability of the classification heads (RetinaNet / SECOND: 0.01).
+        iou_branch: The fine head also predicts, per anchor, the 3D IoU of its box with the pedestrian it fits
+            (a logit; IoU-aware scoring, ``detector.iou_score_alpha``). Not in the paper: off by default.
     """
 
     decorated_channels: int = 10
@@ -50,6 +52,7 @@ class TANetArch:
     bn_eps: float = 1e-3
     bn_momentum: float = 0.01
     cls_prior: float = 0.01
+    iou_branch: bool = False
 
     def __post_init__(self) -> None:
         for name in ("layer_nums", "layer_strides", "num_filters", "upsample_strides"):

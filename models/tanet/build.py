@@ -53,10 +53,12 @@ def build_tanet_from_config(cfg: TANetPedConfig, arch: Optional[TANetArch] = Non
 
 def build_postprocess_params(cfg: TANetPedConfig, *, pre_nms_top_k: int, max_detections: int, dir_offset: float,
                              num_dir_bins: int) -> PostProcess3DParams:
-    """Post-processing parameters: score threshold, NMS and voting IoU from ``cfg``, the rest explicit."""
+    """Post-processing parameters: score threshold, NMS and voting IoU, IoU-aware scoring from ``cfg``, the rest
+    explicit."""
     return PostProcess3DParams(score_threshold=cfg.score_threshold, nms_iou=cfg.nms_iou,
                                pre_nms_top_k=pre_nms_top_k, max_detections=max_detections,
-                               dir_offset=dir_offset, num_dir_bins=num_dir_bins, vote_iou=cfg.vote_iou)
+                               dir_offset=dir_offset, num_dir_bins=num_dir_bins, vote_iou=cfg.vote_iou,
+                               iou_alpha=cfg.iou_score_alpha)
 
 
 def build_assigner(cfg: TANetPedConfig, post: PostProcess3DParams) -> TargetAssigner:

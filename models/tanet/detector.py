@@ -18,10 +18,12 @@ from .heads import AnchorHead
 from .psa import PyramidSamplingAggregation
 from .scatter import PillarScatter
 
-__all__ = ["OUTPUT_NAMES", "TANetPed", "TANetPedExport", "predict"]
+__all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "TANetPed", "TANetPedExport", "predict"]
 
-#: Output keys of :meth:`TANetPed.forward`, in the order :class:`TANetPedExport` returns them.
+#: Output keys of :meth:`TANetPed.forward`, in the order :class:`TANetPedExport` returns them ...
 OUTPUT_NAMES = ("cls", "box", "dir", "cls_fine", "box_fine", "dir_fine")
+#: ... followed by this one when the model has an IoU branch (``TANetArch.iou_branch``).
+IOU_OUTPUT = "iou_fine"
 
 
 def _full_precision(device_type: str) -> ContextManager[None]:
@@ -44,7 +46,8 @@ class TANetPed(nn.Module):
     batch_size) -> dict`` of ``cls`` ``(B, A)``, ``box`` ``(B, A, 7)``, ``dir`` ``(B, A, bins)`` (coarse
     regression, relative to the anchors) and ``cls_fine``, ``box_fine``, ``dir_fine`` (fine regression, box
     residuals relative to the decoded coarse boxes), ``A = ny_out * nx_out * R`` in the order of
-    ``runtime.anchors.make_anchors(grid, spec, stride=arch.total_stride).reshape(-1, 7)``.
+    ``runtime.anchors.make_anchors(grid, spec, stride=arch.total_stride).reshape(-1, 7)``; with
+    ``arch.iou_branch`` also ``iou_fine`` ``(B, A)``, the fine boxes' predicted 3D IoU (logits).
     """
 
     def __init__(self, nx: int, ny: int, num_points: int, num_anchors: int, arch: TANetArch) -> None:
@@ -62,7 +65,12 @@ class TANetPed(nn.Module):
         self.coarse_head = AnchorHead(self.backbone.out_channels, num_anchors, a.num_dir_bins, a.cls_prior)
         self.psa = PyramidSamplingAggregation(a.num_filters, a.layer_strides, a.upsample_strides, a.upsample_filters,
                                               a.psa_reduce_channels, a.bn_eps, a.bn_momentum)
-        self.fine_head = AnchorHead(self.psa.out_channels, num_anchors, a.num_dir_bins, a.cls_prior)
+        self.fine_head = AnchorHead(self.psa.out_channels, num_anchors, a.num_dir_bins, a.cls_prior, a.iou_branch)
+
+    @property
+    def output_names(self) -> Tuple[str, ...]:
+        """The keys of :meth:`forward`'s dict in export order: :data:`OUTPUT_NAMES` (+ :data:`IOU_OUTPUT`)."""
+        return OUTPUT_NAMES + ((IOU_OUTPUT,) if self.arch.iou_branch else ())
 
     @property
     def output_stride(self) -> int:
@@ -90,7 +98,7 @@ class TANetPed(nn.Module):
 class TANetPedExport(nn.Module):
     """Tensor-in / tuple-out boundary for tracing/ONNX export, batch size fixed at construction.
 
-    ``forward(features, mask, means, coords)`` -> the tensors of :data:`OUTPUT_NAMES` in that order.
+    ``forward(features, mask, means, coords)`` -> the tensors of ``model.output_names`` in that order.
     """
 
     def __init__(self, model: TANetPed, batch_size: int = 1) -> None:
@@ -99,9 +107,9 @@ class TANetPedExport(nn.Module):
         self.batch_size = int(batch_size)
 
     def forward(self, features: Tensor, mask: Tensor, means: Tensor, coords: Tensor) -> Tuple[Tensor, ...]:
-        """``(P, T, 10)``, ``(P, T)``, ``(P, 3)``, ``(P, 3)`` -> 6 tensors (see :class:`TANetPed`)."""
+        """``(P, T, 10)``, ``(P, T)``, ``(P, 3)``, ``(P, 3)`` -> 6 (7) tensors (see :class:`TANetPed`)."""
         out = self.model(features, mask, means, coords, self.batch_size)
-        return tuple(out[k] for k in OUTPUT_NAMES)
+        return tuple(out[k] for k in self.model.output_names)
 
 
 def predict(preds: Dict[str, Tensor], anchors: np.ndarray,
@@ -115,11 +123,13 @@ def predict(preds: Dict[str, Tensor], anchors: np.ndarray,
         per sample ``(boxes (K, 7) float32, scores (K,) float32)``, by descending score.
     """
     anchors = np.asarray(anchors, dtype=np.float32).reshape(-1, 7)
-    np_out = {k: preds[k].detach().float().cpu().numpy() for k in ("box", "cls_fine", "box_fine", "dir_fine")}
+    keys = ("box", "cls_fine", "box_fine", "dir_fine") + ((IOU_OUTPUT,) if IOU_OUTPUT in preds else ())
+    np_out = {k: preds[k].detach().float().cpu().numpy() for k in keys}
     results = []
     for b in range(np_out["box"].shape[0]):
         with np.errstate(over="ignore", invalid="ignore"):
             coarse = decode_boxes(np_out["box"][b], anchors)
+        iou = np_out[IOU_OUTPUT][b] if IOU_OUTPUT in np_out else None
         results.append(postprocess_3d(np_out["cls_fine"][b], np_out["box_fine"][b], np_out["dir_fine"][b],
-                                      coarse, params))
+                                      coarse, params, iou))
     return results

@@ -13,6 +13,10 @@ Per stage ``s`` (CR on the anchors, FR on the coarse boxes)::
 
 Every term is summed over anchors with weight ``1 / max(#positives of the sample, 1)`` and averaged over the
 batch. Total: ``L = L_CR + fine_weight * L_FR`` (TANet's ``L_total = L_CR + lambda L_FR``).
+
+With an IoU branch (``preds["iou_fine"]``, IoU-aware scoring; not in the thesis) the fine stage adds
+``iou_weight * L_iou``: binary cross-entropy of the predicted IoU logit against the 3D IoU of the fine box with its
+pedestrian (a soft target in [0, 1]), over the FR positives, normalised like the other terms.
 """
 from __future__ import annotations
 
@@ -69,7 +73,7 @@ class TANetLoss(nn.Module):
 
     def __init__(self, *, focal_alpha: float = 0.25, focal_gamma: float = 2.0, smooth_l1_sigma: float = 3.0,
                  cls_weight: float = 1.0, box_weight: float = 2.0, dir_weight: float = 0.2,
-                 fine_weight: float = 1.0) -> None:
+                 fine_weight: float = 1.0, iou_weight: float = 1.0) -> None:
         super().__init__()
         self.focal_alpha = focal_alpha
         self.focal_gamma = focal_gamma
@@ -78,6 +82,7 @@ class TANetLoss(nn.Module):
         self.box_weight = box_weight
         self.dir_weight = dir_weight
         self.fine_weight = fine_weight
+        self.iou_weight = iou_weight
 
     def stage(self, cls: Tensor, box: Tensor, dir_logits: Tensor, labels: Tensor, box_t: Tensor,
               dir_t: Tensor) -> Dict[str, Tensor]:
@@ -98,15 +103,29 @@ class TANetLoss(nn.Module):
         total = self.cls_weight * cls_loss + self.box_weight * box_loss + self.dir_weight * dir_loss
         return {"cls": cls_loss, "box": box_loss, "dir": dir_loss, "total": total, "num_pos": num_pos.mean()}
 
+    @staticmethod
+    def iou_term(iou_logits: Tensor, iou_t: Tensor, labels: Tensor) -> Tensor:
+        """IoU-branch loss: ``iou_logits`` ``(B, A)``, targets ``(B, A)`` in [0, 1], FR ``labels`` ``(B, A)`` ->
+        scalar (BCE over the positives, ``1 / max(#positives, 1)`` per sample, batch mean)."""
+        pos = (labels == 1).to(iou_logits.dtype)
+        norm = pos.sum(dim=1, keepdim=True).clamp_min(1.0)
+        bce = F.binary_cross_entropy_with_logits(iou_logits, iou_t.to(iou_logits.dtype), reduction="none")
+        return (bce * pos / norm).sum() / iou_logits.shape[0]
+
     def forward(self, preds: Dict[str, Tensor], targets: Dict[str, Tensor]) -> Dict[str, Tensor]:
         """See the class docstring."""
         cr = self.stage(preds["cls"], preds["box"], preds["dir"], targets["labels"], targets["box"], targets["dir"])
         fr = self.stage(preds["cls_fine"], preds["box_fine"], preds["dir_fine"], targets["labels_fine"],
                         targets["box_fine"], targets["dir_fine"])
+        if "iou_fine" in preds:
+            fr["iou"] = self.iou_term(preds["iou_fine"], targets["iou_fine"], targets["labels_fine"])
+            fr["total"] = fr["total"] + self.iou_weight * fr["iou"]
         out = {"loss": cr["total"] + self.fine_weight * fr["total"], "loss_cr": cr["total"], "loss_fr": fr["total"]}
         for k in ("cls", "box", "dir"):
             out[k] = cr[k]
             out[f"{k}_fine"] = fr[k]
+        if "iou" in fr:
+            out["iou_fine"] = fr["iou"]
         out["num_pos"] = cr["num_pos"]
         out["num_pos_fine"] = fr["num_pos"]
         return out

@@ -28,9 +28,10 @@ import torch
 from torch import Tensor
 
 from runtime.box_coding import decode_boxes, direction_target, encode_boxes
-from runtime.iou import iou_bev
+from runtime.iou import iou_bev, pair_overlap
 
-__all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "build_targets", "compact_targets"]
+__all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "fine_iou_targets", "build_targets",
+           "compact_targets"]
 
 
 @dataclass
@@ -159,6 +160,34 @@ def fine_targets(assigner: TargetAssigner, coarse_deltas: np.ndarray, anchors: n
     return out
 
 
+def fine_iou_targets(fine: AssignedTargets, coarse_deltas: np.ndarray, fine_deltas: np.ndarray,
+                     anchors: np.ndarray, gt_boxes: np.ndarray) -> np.ndarray:
+    """Targets of the IoU branch of one sample: ``(A,)`` float32, the 3D IoU of each FR positive's predicted
+    fine box (its residuals decoded against its decoded coarse box, both detached) with the pedestrian it is
+    matched to; 0 elsewhere (only the positives are trained). Direction bins do not matter: a box turned by pi
+    has the same IoU.
+
+    Args:
+        fine: the sample's FR targets (:func:`fine_targets`).
+        coarse_deltas, fine_deltas: ``(A, 7)`` the coarse and fine box residuals of this sample.
+        anchors: ``(A, 7)`` the fixed anchors.
+        gt_boxes: ``(M, 7)`` the ground truth ``fine.matched_gt`` indexes.
+    """
+    out = np.zeros(len(fine.labels), np.float32)
+    p = np.flatnonzero(fine.labels == 1)
+    if len(p) == 0:
+        return out
+    gt = np.asarray(gt_boxes, np.float64).reshape(-1, 7)[fine.matched_gt[p]]
+    with np.errstate(over="ignore", invalid="ignore"):
+        boxes = decode_boxes(fine_deltas[p], decode_boxes(coarse_deltas[p], anchors[p])).astype(np.float64)
+    ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 3:6] > 0).all(axis=1)
+    iou = np.zeros(len(p))
+    if ok.any():
+        iou[ok] = pair_overlap("iou_3d", boxes[ok], gt[ok])
+    out[p] = iou
+    return out
+
+
 def _stack(targets: Sequence[AssignedTargets], suffix: str, device: torch.device) -> Dict[str, Tensor]:
     return {
         f"labels{suffix}": torch.from_numpy(np.stack([t.labels for t in targets]).astype(np.int64)).to(device),
@@ -176,7 +205,8 @@ def compact_targets(t: AssignedTargets) -> AssignedTargets:
 
 def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_preds: Tensor,
                   gt_boxes: Sequence[np.ndarray], gt_ignore: Sequence[Optional[np.ndarray]],
-                  coarse: Optional[Sequence[AssignedTargets]] = None) -> Dict[str, Tensor]:
+                  coarse: Optional[Sequence[AssignedTargets]] = None,
+                  fine_box_preds: Optional[Tensor] = None) -> Dict[str, Tensor]:
     """CR and FR targets of a batch, as tensors for :class:`models.tanet.loss.TANetLoss`.
 
     Args:
@@ -188,10 +218,12 @@ def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_pred
         coarse: the CR targets per sample when already assigned (they depend on the fixed anchors and the
             ground truth only, so the training set's DataLoader worker assigns them: ``assigner.assign(anchors,
             gt_boxes, gt_ignore)``, bit-identical); ``None``: assigned here.
+        fine_box_preds: ``(B, A, 7)`` the ``"box_fine"`` output, for a model with an IoU branch: then the result
+            also holds ``iou_fine`` ``(B, A)`` float32 (:func:`fine_iou_targets`).
 
     Returns:
         ``labels`` ``(B, A)`` int64, ``box`` ``(B, A, 7)`` float32, ``dir`` ``(B, A)`` int64 and the same with a
-        ``_fine`` suffix, on the device of ``coarse_box_preds``.
+        ``_fine`` suffix (and ``iou_fine``), on the device of ``coarse_box_preds``.
     """
     B = coarse_box_preds.shape[0]
     if len(gt_boxes) != B or len(gt_ignore) != B:
@@ -203,4 +235,9 @@ def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_pred
                          f"{len(anchors)} anchors (were they assigned with other anchors?)")
     deltas = coarse_box_preds.detach().float().cpu().numpy()
     fine = [fine_targets(assigner, deltas[b], anchors, gt_boxes[b], gt_ignore[b]) for b in range(B)]
-    return {**_stack(coarse, "", coarse_box_preds.device), **_stack(fine, "_fine", coarse_box_preds.device)}
+    out = {**_stack(coarse, "", coarse_box_preds.device), **_stack(fine, "_fine", coarse_box_preds.device)}
+    if fine_box_preds is not None:
+        fd = fine_box_preds.detach().float().cpu().numpy()
+        iou = [fine_iou_targets(fine[b], deltas[b], fd[b], anchors, gt_boxes[b]) for b in range(B)]
+        out["iou_fine"] = torch.from_numpy(np.stack(iou)).to(coarse_box_preds.device)
+    return out
