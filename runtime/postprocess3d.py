@@ -1,6 +1,7 @@
 """TANet-ped head outputs -> 3D boxes (numpy only; identical in training evaluation and on the robot).
 
-Pipeline for one frame: sigmoid scores (IoU-rectified when the model has an IoU branch: ``iou_alpha``) -> keep ``score >= score_threshold`` -> the ``pre_nms_top_k`` best ->
+Pipeline for one frame: sigmoid scores (IoU-rectified when the model has an IoU branch: ``iou_alpha``) ->
+keep ``score >= score_threshold`` -> the ``pre_nms_top_k`` best ->
 decode (:func:`runtime.box_coding.decode_boxes`) -> direction fix (:func:`runtime.box_coding.apply_direction`)
 -> rotated BEV NMS (:func:`runtime.nms.nms_bev`) -> at most ``max_detections`` -> box voting
 (:func:`runtime.nms.vote_boxes`, when ``vote_iou > 0``). Candidates whose decoded box is not finite (NaN/inf from
