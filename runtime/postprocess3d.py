@@ -77,9 +77,7 @@ class PostProcess3DParams:
     def from_dict(cls, d: Mapping[str, Any]) -> "PostProcess3DParams":
         """Build from :meth:`to_dict` output; missing or unknown keys raise ValueError (a missing ``vote_iou`` or
         ``iou_alpha``, metadata older than box voting or IoU-aware scoring, is 0: off)."""
-        if isinstance(d, Mapping):
-            d = {"vote_iou": 0.0, "iou_alpha": 0.0, **d}
-        return cls(**_fields_from_dict(cls, d))
+        return cls(**_fields_from_dict(cls, d, added={"vote_iou": 0.0, "iou_alpha": 0.0}))
 
 
 _Flat = tuple[np.ndarray, np.ndarray, "np.ndarray | None", np.ndarray]

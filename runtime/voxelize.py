@@ -41,13 +41,16 @@ _DIVISIBILITY_TOL = 1e-6
 _D = TypeVar("_D")
 
 
-def _fields_from_dict(cls: type[_D], d: Mapping[str, Any]) -> dict[str, Any]:
+def _fields_from_dict(cls: type[_D], d: Mapping[str, Any], added: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The constructor kwargs of dataclass ``cls`` taken from ``d``; a missing or unknown key raises ValueError.
 
-    Shared (privately) by the runtime parameter dataclasses' ``from_dict`` (ONNX-metadata round trips).
+    ``added``: fields that came after files were written without them, each with the value that reproduces what
+    those files' models did; a ``d`` that lacks one gets that value. Shared (privately) by the runtime parameter
+    dataclasses' ``from_dict`` (ONNX-metadata round trips).
     """
     if not isinstance(d, Mapping):
         raise ValueError(f"{cls.__name__}.from_dict: expected a mapping, got {type(d).__name__}")
+    d = {**(added or {}), **d}
     names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
     missing = [n for n in names if n not in d]
     unknown = sorted(set(d) - set(names))
@@ -138,9 +141,7 @@ class PillarGrid:
         A dict without ``point_sampling`` (ONNX metadata written before the field existed) gets ``"first"``,
         the rule those models were trained with.
         """
-        if isinstance(d, Mapping) and "point_sampling" not in d:
-            d = {**d, "point_sampling": "first"}
-        return cls(**_fields_from_dict(cls, d))
+        return cls(**_fields_from_dict(cls, d, added={"point_sampling": "first"}))
 
 
 @dataclass
