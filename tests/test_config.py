@@ -1,4 +1,5 @@
 """Hydra configuration: composition, overrides, schema validation, group options, docs coverage."""
+import dataclasses
 import os
 import subprocess
 import sys
@@ -158,6 +159,14 @@ def test_tanet_cpu_preset_narrows_tanet_only():
     _fails_naming(["detector=yolo_person", "trainer=tanet_cpu"], "detector.max_points_per_pillar")
 
 
+def test_tanet_cpu_long_is_tanet_cpu_at_twice_the_steps():
+    short = configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "trainer=tanet_cpu"]))
+    long = configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "trainer=tanet_cpu_long"]))
+    assert (long.trainer.steps, long.trainer.eval_every) == (2 * short.trainer.steps, short.trainer.eval_every)
+    assert long.detector == short.detector
+    assert dataclasses.replace(long.trainer, steps=short.trainer.steps, eval_every=short.trainer.eval_every) == short.trainer
+
+
 def test_sim_overrides_fail_naming_the_key():
     with pytest.raises(ValueError, match=r"dataset\.sim\.crowd\.cuont"):
         configs.compose_config(["+dataset.sim.crowd.cuont=[2,5]"])
@@ -303,7 +312,7 @@ def test_unknown_option_lists_the_valid_ones():
 @pytest.mark.parametrize("group, expected", [
     ("dataset", ["kitti_agv", "robot", "sim", "sim_demo", "sim_smoke"]),
     ("detector", ["tanet_ped", "yolo_person", "yolo_person_tiny"]),
-    ("trainer", ["cpu", "default", "smoke", "tanet_cpu", "yolo_cpu"]),
+    ("trainer", ["cpu", "default", "smoke", "tanet_cpu", "tanet_cpu_long", "yolo_cpu"]),
     ("runtime", ["default"]),
     ("schema/detector", ["tanet_ped", "yolo_person"]),
 ])
