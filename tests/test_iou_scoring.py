@@ -194,3 +194,13 @@ def test_export_carries_the_iou_branch_and_the_runtime_scores_with_it(iou_export
     plain_s = predict({k: v for k, v in preds.items() if k != IOU_OUTPUT}, anchors,
                       dataclasses.replace(det3.params, iou_alpha=0.0))[0][1]
     assert not np.allclose(np.sort(plain_s)[::-1][:len(ref_s)], ref_s)
+
+
+def test_the_branch_follows_detector_iou_score_alpha() -> None:
+    from training.tanet_task import build_arch
+
+    on = configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "detector.iou_score_alpha=0.3"]))
+    off = configs.to_dataclass(configs.compose_config(["detector=tanet_ped"]))
+    assert build_arch(on.detector).iou_branch and not build_arch(off.detector).iou_branch
+    with pytest.raises(Exception, match="iou_score_alpha"):
+        configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "detector.iou_score_alpha=1.0"]))

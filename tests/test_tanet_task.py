@@ -100,15 +100,16 @@ def test_arch_loss_and_augment_overrides_reach_the_objects(tmp_path: Path) -> No
 
 
 def test_override_classes_mirror_their_targets() -> None:
-    """detector.arch / .augment list exactly the fields of TANetArch (but num_dir_bins, decorated_channels) and
-    AugmentConfig: no parameter without a home, none with two."""
+    """detector.arch / .augment list exactly the fields of TANetArch (but num_dir_bins and iou_branch, set from
+    detector.num_dir_bins and detector.iou_score_alpha, and decorated_channels) and AugmentConfig: no parameter
+    without a home, none with two."""
     from configs.schema import TANetArchConfig, TANetAugmentConfig, TANetLossConfig
     from datasets.augment import AugmentConfig
     import inspect
     from models.tanet import TANetLoss
 
     names = lambda c: {f.name for f in dataclasses.fields(c)}  # noqa: E731
-    assert names(TANetArchConfig) == names(TANetArch) - {"num_dir_bins", "decorated_channels"}
+    assert names(TANetArchConfig) == names(TANetArch) - {"num_dir_bins", "iou_branch", "decorated_channels"}
     assert names(TANetAugmentConfig) == names(AugmentConfig)
     assert names(TANetLossConfig) == set(inspect.signature(TANetLoss.__init__).parameters) - {"self"}
 
