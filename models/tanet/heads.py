@@ -25,12 +25,12 @@ class AnchorHead(nn.Module):
     The classification bias starts at ``-log((1 - prior) / prior)`` (RetinaNet/SECOND initialisation).
 
     The three heads are one 1x1 conv with ``R * (1 + 7 + num_dir_bins)`` output channels (cls, then box, then dir,
-    then ``R`` IoU channels with ``iou_branch``), split after it: the same function as three convs, but one weight-
-    gradient and one input-gradient pass in training instead of three (PyTorch runs a 1x1 conv of a small batch on
-    one thread through its slow im2col path, with a zeroed ``(B, C, H, W)`` input gradient per conv). It is applied
-    as a matrix product over the channels of the ``(B, H, W, C)`` view (``F.linear``), which gives the anchor-major
-    layout without a permuted copy of the output when the input is channels-last, and stays on the fast GEMM path in
-    training.
+    then ``R`` IoU channels with ``iou_branch``), split after it: the same function as three convs, but one
+    weight-gradient and one input-gradient pass in training instead of three (PyTorch runs a 1x1 conv of a small
+    batch on one thread through its slow im2col path, with a zeroed ``(B, C, H, W)`` input gradient per conv). It is
+    applied as a matrix product over the channels of the ``(B, H, W, C)`` view (``F.linear``), which gives the
+    anchor-major layout without a permuted copy of the output when the input is channels-last, and stays on the fast
+    GEMM path in training.
     Checkpoints of the three-conv layout (``cls.*``, ``box.*``, ``dir.*``) load into it.
     """
 
