@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from configs.schema import TANetPedConfig
-from runtime.detector3d import INPUT_NAMES, OPTIONAL_OUTPUT_NAMES, OUTPUT_NAMES
+from runtime.detector3d import INPUT_NAMES
 
 from .checkpoints import CheckpointError, detector_config, load_weights
 
@@ -117,10 +117,7 @@ def export_tanet_onnx(tanet: TorchTANet, out_path: str | Path, opset: int,
     """
     from models.tanet import TANetPedExport
 
-    names = tuple(tanet.model.output_names)
-    if names[:len(OUTPUT_NAMES)] != OUTPUT_NAMES or not set(names[len(OUTPUT_NAMES):]) <= set(OPTIONAL_OUTPUT_NAMES):
-        raise RuntimeError(f"models.tanet outputs {names} do not match runtime.detector3d's {OUTPUT_NAMES} + "
-                           f"optional {OPTIONAL_OUTPUT_NAMES}")
+    names = tuple(tanet.model.output_names)  # runtime.detector3d's names: models.tanet imports them
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     wrapper = TANetPedExport(tanet.model, batch_size=1).eval()

@@ -34,17 +34,19 @@ from .points import clean_points
 from .postprocess3d import PostProcess3DParams, postprocess_candidates
 from .voxelize import PillarBuffers, PillarGrid, decorate, pillar_means, voxelize
 
-__all__ = ["OUTPUT_NAMES", "OPTIONAL_OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range",
+__all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "OPTIONAL_OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range",
            "decode_tanet_outputs"]
 
 log = logging.getLogger(__name__)
 
-#: Graph inputs and outputs of the exported TANet-ped (outputs as ``models.tanet.detector.OUTPUT_NAMES``).
+#: Graph inputs and outputs of the exported TANet-ped (``models.tanet.detector`` uses these names).
 INPUT_NAMES = ("features", "mask", "means", "coords")
 OUTPUT_NAMES = ("cls", "box", "dir", "cls_fine", "box_fine", "dir_fine")
-#: Outputs a graph has only with some options: ``iou_fine`` ``(1, A)``, the IoU branch's logits
-#: (``detector.iou_score_alpha > 0``; the scores are rectified with them, ``runtime.postprocess3d.anchor_scores``).
-OPTIONAL_OUTPUT_NAMES = ("iou_fine",)
+#: The IoU branch's logits ``(1, A)`` (``detector.iou_score_alpha > 0``; the scores are rectified with them,
+#: ``runtime.postprocess3d.anchor_scores``): an output a graph has only with that option ...
+IOU_OUTPUT = "iou_fine"
+#: ... and all such optional outputs, after :data:`OUTPUT_NAMES` in this order.
+OPTIONAL_OUTPUT_NAMES = (IOU_OUTPUT,)
 
 
 def crop_to_range(points: np.ndarray, point_cloud_range: Sequence[float]) -> np.ndarray:
@@ -106,7 +108,7 @@ def decode_tanet_outputs(outputs: Mapping[str, np.ndarray], anchors: np.ndarray,
         with np.errstate(over="ignore", invalid="ignore"):
             return decode_boxes(box[idx], anchors[idx])
 
-    iou = outputs.get("iou_fine")
+    iou = outputs.get(IOU_OUTPUT)
     return postprocess_candidates(logits, fine, dirs, coarse, params, None if iou is None else np.asarray(iou[0]))
 
 
@@ -132,7 +134,7 @@ class Detector3D:
                                  f"{INPUT_NAMES} / {OUTPUT_NAMES}")
         #: The graph outputs run for each cloud: the base ones and the optional ones this graph has.
         self.output_names = OUTPUT_NAMES + tuple(n for n in OPTIONAL_OUTPUT_NAMES if n in meta.output_names)
-        if self.params.iou_alpha > 0 and "iou_fine" not in self.output_names:
+        if self.params.iou_alpha > 0 and IOU_OUTPUT not in self.output_names:
             raise ModelFileError(f"{path}: the metadata sets iou_alpha={self.params.iou_alpha} but the graph has no "
                                  f"iou_fine output")
         shapes = {o.name: o.shape for o in session.get_outputs()}

@@ -9,7 +9,6 @@ from typing import Any, Dict
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 from scipy.special import expit
 
 import configs
@@ -134,34 +133,26 @@ def test_build_targets_and_loss_train_the_iou_branch_on_positives_only() -> None
 # ------------------------------------------------------------------------------------------------- export
 
 
-SMALL = ["detector=tanet_ped", "detector.arch.ta_boost_channels=8", "detector.arch.pillar_channels=8",
-         "detector.arch.layer_nums=[1,2,2]", "detector.arch.num_filters=[8,16,32]",
-         "detector.arch.upsample_filters=16", "detector.arch.psa_reduce_channels=4",
-         "detector.max_points_per_pillar=32", "detector.max_pillars=3000",
-         "detector.point_cloud_range=[-6.4,-6.4,-0.6,6.4,6.4,2.4]", "detector.iou_score_alpha=0.5"]
-
-
 @pytest.fixture(scope="module")
 def iou_export(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
+    from test_export import TANET_OVERRIDES, _save_checkpoint
+
     from deploy.export_all import export_tanet
     from deploy.parity import simulate_val_frames
     from models.tanet import build_tanet_from_config
-    from training.checkpoint import FORMAT_VERSION, atomic_save, config_hash
     from training.tanet_task import build_arch
 
     tmp = tmp_path_factory.mktemp("iou_export")
     common = ["trainer=smoke", f"work_dir={tmp / 'work'}", f"data_root={tmp / 'data'}", "export.parity_samples=1",
               "runtime.lidar_score_threshold=0.0"]
-    cfg = configs.compose_config([*common, *SMALL])
+    cfg = configs.compose_config([*common, *TANET_OVERRIDES, "detector.iou_score_alpha=0.5"])
     conf = configs.to_dataclass(cfg)
     torch.manual_seed(0)
     model = build_tanet_from_config(conf.detector, build_arch(conf.detector)).eval()
     with torch.no_grad():  # a spread of IoU logits, so the rectification changes the ranking
         model.fine_head.conv.bias[-2:] = torch.tensor([-2.0, 2.0])
-    plain = OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
     ckpt = tmp / "last.pt"
-    atomic_save({"format_version": FORMAT_VERSION, "step": 1, "model": model.state_dict(), "config": plain,
-                 "config_hash": config_hash(plain)}, ckpt)
+    _save_checkpoint(cfg, model, ckpt, step=1)
     out = tmp / "export"
     out.mkdir()
     report = export_tanet(conf, ckpt, out)
@@ -170,9 +161,9 @@ def iou_export(tmp_path_factory: pytest.TempPathFactory) -> Dict[str, Any]:
 
 
 def test_export_carries_the_iou_branch_and_the_runtime_scores_with_it(iou_export: Dict[str, Any]) -> None:
-    from datasets.augment import filter_range
-    from datasets.sample import Boxes3D
-    from models.tanet import build_anchors, build_grid, collate_samples, predict, prepare_sample
+    from test_export import _tanet_reference
+
+    from models.tanet import build_anchors, predict
     from runtime.detector3d import Detector3D
     from training.tanet_task import build_arch
 
@@ -182,10 +173,7 @@ def test_export_carries_the_iou_branch_and_the_runtime_scores_with_it(iou_export
     assert raw is not None and IOU_OUTPUT in raw
     boxes, scores = det3(iou_export["cloud"])
     det = iou_export["det"]
-    pts, _ = filter_range(iou_export["cloud"], Boxes3D.create(), det.point_cloud_range)
-    batch = collate_samples([prepare_sample(pts, build_grid(det), None)])
-    with torch.no_grad():
-        preds = iou_export["model"](*batch.as_args())
+    preds = _tanet_reference(iou_export["model"], det, iou_export["cloud"])
     anchors = build_anchors(det, build_arch(det))
     ref_b, ref_s = predict(preds, anchors, det3.params)[0]
     assert len(ref_s) > 0 and ref_b.shape == boxes.shape

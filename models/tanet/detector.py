@@ -9,6 +9,7 @@ import torch
 from torch import Tensor, nn
 
 from runtime.box_coding import decode_boxes
+from runtime.detector3d import IOU_OUTPUT, OUTPUT_NAMES
 from runtime.postprocess3d import PostProcess3DParams, postprocess_3d
 
 from .arch import TANetArch
@@ -20,10 +21,9 @@ from .scatter import PillarScatter
 
 __all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "TANetPed", "TANetPedExport", "predict"]
 
-#: Output keys of :meth:`TANetPed.forward`, in the order :class:`TANetPedExport` returns them ...
-OUTPUT_NAMES = ("cls", "box", "dir", "cls_fine", "box_fine", "dir_fine")
-#: ... followed by this one when the model has an IoU branch (``TANetArch.iou_branch``).
-IOU_OUTPUT = "iou_fine"
+# The keys of TANetPed.forward, in the order TANetPedExport returns them, are the exported graph's output names:
+# OUTPUT_NAMES, then IOU_OUTPUT for a model with an IoU branch. Their home is runtime.detector3d, which reads them.
+
 
 
 def _full_precision(device_type: str) -> ContextManager[None]:

@@ -26,6 +26,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from runtime.detector3d import IOU_OUTPUT
+
 __all__ = ["sigmoid_focal_loss", "add_sin_difference", "smooth_l1", "TANetLoss"]
 
 
@@ -117,15 +119,15 @@ class TANetLoss(nn.Module):
         cr = self.stage(preds["cls"], preds["box"], preds["dir"], targets["labels"], targets["box"], targets["dir"])
         fr = self.stage(preds["cls_fine"], preds["box_fine"], preds["dir_fine"], targets["labels_fine"],
                         targets["box_fine"], targets["dir_fine"])
-        if "iou_fine" in preds:
-            fr["iou"] = self.iou_term(preds["iou_fine"], targets["iou_fine"], targets["labels_fine"])
-            fr["total"] = fr["total"] + self.iou_weight * fr["iou"]
+        terms = {}
+        if IOU_OUTPUT in preds:
+            terms[IOU_OUTPUT] = self.iou_term(preds[IOU_OUTPUT], targets[IOU_OUTPUT], targets["labels_fine"])
+            fr["total"] = fr["total"] + self.iou_weight * terms[IOU_OUTPUT]
         out = {"loss": cr["total"] + self.fine_weight * fr["total"], "loss_cr": cr["total"], "loss_fr": fr["total"]}
         for k in ("cls", "box", "dir"):
             out[k] = cr[k]
             out[f"{k}_fine"] = fr[k]
-        if "iou" in fr:
-            out["iou_fine"] = fr["iou"]
+        out.update(terms)
         out["num_pos"] = cr["num_pos"]
         out["num_pos_fine"] = fr["num_pos"]
         return out

@@ -28,6 +28,7 @@ import torch
 from torch import Tensor
 
 from runtime.box_coding import decode_boxes, direction_target, encode_boxes
+from runtime.detector3d import IOU_OUTPUT
 from runtime.iou import iou_bev, pair_overlap
 
 __all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "fine_iou_targets", "build_targets",
@@ -239,5 +240,5 @@ def build_targets(assigner: TargetAssigner, anchors: np.ndarray, coarse_box_pred
     if fine_box_preds is not None:
         fd = fine_box_preds.detach().float().cpu().numpy()
         iou = [fine_iou_targets(fine[b], deltas[b], fd[b], anchors, gt_boxes[b]) for b in range(B)]
-        out["iou_fine"] = torch.from_numpy(np.stack(iou)).to(coarse_box_preds.device)
+        out[IOU_OUTPUT] = torch.from_numpy(np.stack(iou)).to(coarse_box_preds.device)
     return out
