@@ -465,3 +465,41 @@ def test_forced_anchors_do_not_depend_on_rounding() -> None:
     for dx in (0.0, 1e-12, -1e-12):
         t = assign_targets(anchors, gt + [dx, 0, 0, 0, 0, 0, 0], None, 0.9, 0.2, 0.0, 2)
         assert t.labels.tolist() == [1, 1, 0], dx
+
+
+def _dense_assign(anchors: np.ndarray, gt: np.ndarray, ignore: np.ndarray, hi: float, lo: float) -> np.ndarray:
+    """The assignment rule (module docstring of models.tanet.targets) on the full ``(A, M)`` IoU matrix."""
+    care, ign = gt[~ignore], gt[ignore]
+    labels = np.zeros(len(anchors), np.int64)
+    if len(care):
+        iou = iou_bev(anchors, care)
+        best = iou.max(axis=1)
+        labels[:] = -1
+        labels[best < lo] = 0
+        pos = best >= hi
+        col = iou.max(axis=0)
+        pos |= ((iou >= col[None] - 1e-9) & (col[None] > 0)).any(axis=1)
+        labels[pos] = 1
+    if len(ign):
+        labels[iou_bev(anchors, ign).max(axis=1) >= lo] = -1
+    return labels
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pruned_assignment_equals_the_dense_rule(cfg: TANetPedConfig, seed: int) -> None:
+    """assign_targets computes IoUs only for the anchors near a box; on the real 20 000 anchors of the 100 x 100
+    grid, for crowds with ignore boxes, overlapping and off-grid boxes, and for FR's moved coarse boxes, the labels
+    are those of the dense rule."""
+    rng = np.random.default_rng(seed)
+    anchors = build_anchors(cfg).astype(np.float64)
+    m = int(rng.integers(1, 25))
+    gt = np.column_stack([rng.uniform(-11, 11, (m, 2)), rng.uniform(-0.5, 0.5, m), rng.uniform(0.2, 1.3, (m, 2)),
+                          rng.uniform(1.0, 2.0, m), rng.uniform(-np.pi, np.pi, m)])
+    gt[m // 2:, :2] = gt[0, :2] + rng.normal(0, 0.3, (m - m // 2, 2))  # a crowd around box 0
+    ignore = rng.random(m) < 0.25
+    moved = anchors + np.column_stack([rng.normal(0, 0.3, (len(anchors), 2)), np.zeros((len(anchors), 5))])
+    for a in (anchors, moved):
+        for hi, lo in ((0.5, 0.35), (0.35, 0.2), (0.0, 0.0)):
+            t = assign_targets(a, gt, ignore, hi, lo, 0.0, 2)
+            np.testing.assert_array_equal(t.labels, _dense_assign(a, gt, ignore, hi, lo))
+            assert (t.matched_gt[t.labels == 1] >= 0).all() and (t.matched_gt[t.labels != 1] == -1).all()

@@ -108,25 +108,36 @@ def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optiona
     A = len(anchors)
     labels = np.zeros(A, np.int64)
     matched = np.full(A, -1, np.int64)
+    # Only anchors whose BEV bounding circle meets a box's can overlap it: the IoUs are computed for those rows
+    # (a few hundred of the 20 000), every other row has IoU 0 with every box (the same labels as the dense rule).
+    near = _near_rows(anchors, gt)
+    sub = anchors[near]
     care_idx = np.flatnonzero(~ignore)
     if len(care_idx):
-        iou = iou_bev(anchors, gt[care_idx])  # (A, Mc)
-        best_gt = iou.argmax(axis=1)
-        best_iou = iou[np.arange(A), best_gt]
+        iou = iou_bev(sub, gt[care_idx])  # (A_near, Mc)
+        best_gt = np.zeros(A, np.int64)
+        best_iou = np.zeros(A)
+        if len(sub):
+            best_gt[near] = iou.argmax(axis=1)
+            best_iou[near] = iou.max(axis=1)
         labels[:] = -1
         labels[best_iou < unmatched_threshold] = 0
         pos = best_iou >= matched_threshold
         # The best anchor(s) of every box, ties included (SECOND's rule), if they overlap it at all. A tie is
         # within FORCE_TIE_EPS: anchors equally placed around a box differ in IoU only by rounding (~1e-13), and
-        # which of them are positives must not depend on it.
-        col_max = iou.max(axis=0)
-        forced = np.flatnonzero(((iou >= col_max[None, :] - FORCE_TIE_EPS) & (col_max[None, :] > 0)).any(axis=1))
-        pos[forced] = True
+        # which of them are positives must not depend on it. A box's best anchor is a near row when IoU > 0.
+        if len(sub):
+            col_max = iou.max(axis=0)
+            hit = ((iou >= col_max[None, :] - FORCE_TIE_EPS) & (col_max[None, :] > 0)).any(axis=1)
+            pos[np.flatnonzero(near)[hit]] = True
         labels[pos] = 1
         matched[pos] = care_idx[best_gt[pos]]
     ign_idx = np.flatnonzero(ignore)
     if len(ign_idx):
-        near_ignore = iou_bev(anchors, gt[ign_idx]).max(axis=1) >= unmatched_threshold
+        ign_iou = np.zeros(A)
+        if len(sub):
+            ign_iou[near] = iou_bev(sub, gt[ign_idx]).max(axis=1)
+        near_ignore = ign_iou >= unmatched_threshold
         labels[near_ignore] = -1
         matched[near_ignore] = -1
     box_targets = np.zeros((A, 7), np.float32)
@@ -136,6 +147,26 @@ def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optiona
         box_targets[p] = encode_boxes(gt[matched[p]], anchors[p])
         dir_targets[p] = direction_target(gt[matched[p], 6], dir_offset, num_dir_bins)
     return AssignedTargets(labels, box_targets, dir_targets, matched)
+
+
+def _near_rows(anchors: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """``(A,)`` bool: the anchors whose BEV bounding circle meets the bounding circle of at least one of ``gt``
+    (the others overlap none of them). Sorted by x, each box tests only the anchors within reach in x."""
+    near = np.zeros(len(anchors), bool)
+    if len(anchors) == 0 or len(gt) == 0:
+        return near
+    ra = 0.5 * np.hypot(anchors[:, 3], anchors[:, 4])
+    rb = 0.5 * np.hypot(gt[:, 3], gt[:, 4])
+    order = np.argsort(anchors[:, 0], kind="stable")
+    xs = anchors[order, 0]
+    reach = ra.max() + 1e-6
+    for k in range(len(gt)):
+        r = reach + rb[k]
+        lo, hi = np.searchsorted(xs, [gt[k, 0] - r, gt[k, 0] + r], side="left")
+        idx = order[lo:hi]
+        d2 = (anchors[idx, 0] - gt[k, 0]) ** 2 + (anchors[idx, 1] - gt[k, 1]) ** 2
+        near[idx[d2 <= (ra[idx] + rb[k] + 1e-6) ** 2]] = True
+    return near
 
 
 def fine_targets(assigner: TargetAssigner, coarse_deltas: np.ndarray, anchors: np.ndarray, gt_boxes: np.ndarray,
