@@ -15,7 +15,6 @@ AP3D@0.5. Prints the table and writes it as JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from dataclasses import replace
@@ -25,6 +24,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from evaluation._cli import report_main
 from runtime.iou import iou_3d, pair_overlap
 
 __all__ = ["PARAMS", "GROUPS", "pair_errors", "summarise_errors", "main"]
@@ -134,18 +134,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.every < 1:
         ap.error("--every must be >= 1")
-    try:
-        rep = run(args.export_dir, args.split_dir, args.every, args.score)
-    except FileNotFoundError as exc:
-        log.error("box_errors: %s", exc)
-        return 2
-    log.info("box errors (%s on %s):\n%s", args.export_dir, args.split_dir, _format(rep))
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rep, indent=2))
-        log.info("wrote %s", args.out)
-    return 0
-
+    return report_main("box_errors", lambda: run(args.export_dir, args.split_dir, args.every, args.score),
+                       lambda rep: f"box errors ({args.export_dir} on {args.split_dir}):\n{_format(rep)}", args.out)
 
 if __name__ == "__main__":
     raise SystemExit(main())

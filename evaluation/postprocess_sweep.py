@@ -22,6 +22,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from tqdm import tqdm
 
+from evaluation._cli import write_json
+
 log = logging.getLogger(__name__)
 
 #: Metrics printed per grid point.
@@ -98,10 +100,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for r in rows:
         print(json.dumps({"export_dir": str(args.export_dir), "split_dir": str(args.split_dir), "every": args.every,
                           **r}))
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rows, indent=2))
-        log.info("wrote %s", args.out)
+    write_json(args.out, rows)
     return 0
 
 

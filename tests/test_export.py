@@ -490,3 +490,29 @@ def test_reexport_without_quantize_removes_stale_variants(quantized: Dict[str, A
     assert res.returncode == 0, res.stdout[-4000:]
     assert not list(out.glob("*.int8.onnx")) and not list(out.glob("*.fp16.onnx")) and "removed" in res.stdout
     assert not (out / "quantize_report.json").exists() or "variants" in (out / "quantize_report.json").read_text()
+
+
+def test_camera_recall_runs_the_exported_yolo(exported: Dict[str, Any], tmp_path: Path) -> None:
+    """evaluation.camera_recall on a COCO json whose people are the exported model's own detections plus one
+    box no detection is near: every detection finds its person, none is false, the extra box is missed."""
+    from dataclasses import replace
+
+    from evaluation.camera_recall import run
+    from runtime.detector2d import Detector2D
+    from test_camera_recall import write_coco
+
+    det = Detector2D.from_onnx(exported["out"] / "yolo_person.onnx", intra_op_threads=1)
+    lo = 0.5 * exported["thr2"]
+    det.params = replace(det.params, conf_threshold=lo)
+    images = exported["images"][:3]
+    found = [boxes for boxes, _ in det(images)]
+    h, w = images[0].shape[:2]
+    extra = np.array([[w - 4.0, h - 9.0, w - 1.0, h - 1.0]])  # 3 x 8 px in a corner
+    gts = [np.vstack([b, extra]) if k == 0 else b for k, b in enumerate(found)]
+    rep = run(exported["out"], write_coco(tmp_path / "split", images, [g.tolist() for g in gts]), [lo, 1.0])
+    n = sum(len(b) for b in found)
+    assert n > 0 and rep["images"] == 3 and rep["people"] == n + 1
+    assert rep["recall@0.5"][f"{lo:g}"] == pytest.approx(n / (n + 1))
+    assert rep["recall@0.5"]["1"] == 0.0
+    assert rep["false_per_image"][f"{lo:g}"] == 0.0
+    assert rep["by_size"]["small"]["people"] >= 1
