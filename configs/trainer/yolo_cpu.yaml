@@ -4,7 +4,9 @@
 # Measured 2026-12-17 alone on the machine from step 0: 1900 steps in 13 min 50 s (2.3-2.6 steps/s, two
 # evaluations of ~15 s), val (300 images) AP50 0.662, AP 0.339, AP small / medium / large 0.039 / 0.349 / 0.531
 # (0.618 at step 950); the test split's 600 images AP50 0.713. On the v4 simulator (props, outdoor scenes; 2026-12-18,
-# a loaded run): val AP50 0.629, AP 0.296. docs/training.md has the profile and the other runs.
+# alone): 15 min 02 s (session 15; 17 min 17 s in session 14, same code), val AP50 0.629, AP 0.296; it finds 0.706 of
+# val's people even at score 0.05 and 30 % of the small ones (evaluation.camera_recall), so AP50 0.70 is out of reach
+# at 416 px. docs/training.md has the profile and the other runs.
 # What makes it fast: channels-last weights with bfloat16 autocast (oneDNN's AMX path; forward + backward of a batch
 # of 8 at 416 px 447 -> 312 ms) and the decoded training images cached in memory (yolo_person_tiny.yaml).
 # Before (4200 steps, NCHW, measured 2026-12-15): 43 min 26 s, val AP50 0.721 (trainer.steps=4200
