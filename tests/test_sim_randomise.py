@@ -146,3 +146,26 @@ def test_a_fraction_of_the_randomised_split_is_randomised() -> None:
     assert all(s.kitti_geometry for s in sequence_specs(cfg, "test_kitti"))
     full = replace(cfg, randomisation=replace(cfg.randomisation, fraction=1.0))
     assert all(s.randomise for s in sequence_specs(full, "train"))
+
+
+def test_kitti_full_sweeps_keep_the_whole_moved_down_cloud() -> None:
+    """randomisation.kitti_full_prob: a KITTI-AGV sequence kept as the full sweep has returns all round, the floor
+    at the reference height, an empty ring round the sensor (the HDL-64 at 1.73 m first hits the floor ~3.7 m
+    away) and every pedestrian labelled; at the default 0 every draw is what it was before the option."""
+    full = _cfg(kitti_prob=1.0, kitti_full_prob=1.0)
+    for seed in (0, 3):
+        fr = _first(full, seed, randomise=True)
+        s, d = fr.sample, fr.sample.meta["sensor"]
+        assert d["kitti_geometry"] and d["kitti_view"] == "full" and d["height"] == 1.73
+        az = np.degrees(np.arctan2(s.points[:, 1], s.points[:, 0]))
+        assert len(np.unique(np.floor(az / 10) % 36)) == 36  # every 10-deg sector has returns
+        floor = s.points[:, 2] < -full.lidar.height + 0.1
+        assert floor.sum() > 1000 and np.hypot(s.points[floor, 0], s.points[floor, 1]).min() > 3.0
+    cropped = _first(_cfg(kitti_prob=1.0), 0, randomise=True).sample
+    assert cropped.meta["sensor"]["kitti_view"] == "fov"
+    assert len(cropped.points) < len(_first(full, 0, randomise=True).sample.points)
+    base = SimConfig()
+    off = replace(base, randomisation=replace(base.randomisation, kitti_full_prob=0.0))
+    for seed in range(50):
+        a, b = draw_sensor(base, np.random.default_rng(seed)), draw_sensor(off, np.random.default_rng(seed))
+        assert a.describe() == b.describe()

@@ -307,6 +307,9 @@ class RandomisationConfig:
             field of view (``kitti_hfov_deg`` x ``kitti_vfov_deg``, centred on one of ``kitti_copies``
             azimuths, as the rotated copies of ``datasets.kitti_agv``); only pedestrians inside the crop are
             labelled.
+        kitti_full_prob: the share of those KITTI-AGV sequences kept as the whole moved-down 360-deg sweep, the
+            other view of ``datasets.kitti_agv`` (``crop_to_fov=False``), with its empty ring round the sensor
+            (an HDL-64 at 1.73 m first hits the floor ~3.7 m away) and every pedestrian labelled.
         dropout_prob, range_noise_scale: per sequence, the random-missing-return probability and a factor on the
             model's range noise.
         beam_dropout_prob: per sequence, the probability that a beam is dead for the whole sequence (drawn
@@ -330,6 +333,7 @@ class RandomisationConfig:
     kitti_hfov_deg: float = 81.0
     kitti_vfov_deg: Range = (-15.7, 13.4)
     kitti_copies: int = 5
+    kitti_full_prob: float = 0.0
     dropout_prob: Range = (0.0, 0.08)
     range_noise_scale: Range = (0.7, 2.0)
     beam_dropout_prob: Range = (0.0, 0.06)

@@ -39,7 +39,7 @@ class SensorDraw:
         mixed_pixel_jump: range jump (m) that makes a return an edge return.
         intensity_gain: factor on the intensity.
         intensity: ``"signal"`` (falls off with range) or ``"reflectivity"`` (range-compensated).
-        kitti: the KITTI-AGV geometry (front-FOV crop) is on.
+        kitti: the KITTI-AGV geometry is on (front-FOV crop, or the full sweep: the default, uncropped widths).
         crop_azimuth: centre of the crop (rad, sensor frame), when ``kitti``.
         crop_hfov, crop_vfov: crop widths (rad): horizontal full width, vertical ``(low, high)`` elevations.
     """
@@ -70,7 +70,8 @@ class SensorDraw:
                 "range_noise_sigma": round(self.lidar.range_noise_sigma, 4),
                 "mixed_pixel_prob": round(self.mixed_pixel_prob, 4), "intensity_gain": round(self.intensity_gain, 4),
                 "intensity": self.intensity, "kitti_geometry": self.kitti,
-                "crop_azimuth_deg": round(float(np.degrees(self.crop_azimuth)), 2) if self.kitti else None}
+                "crop_azimuth_deg": round(float(np.degrees(self.crop_azimuth)), 2) if self.kitti else None,
+                "kitti_view": ("full" if self.crop_hfov >= 2 * np.pi else "fov") if self.kitti else None}
 
 
 def nominal_draw(cfg: SimConfig) -> SensorDraw:
@@ -126,11 +127,14 @@ def draw_sensor(cfg: SimConfig, rng: np.random.Generator) -> SensorDraw:
                     dropout_prob=float(rng.uniform(*dr.dropout_prob)))
     dead = rng.random(lidar.beams) < float(rng.uniform(*dr.beam_dropout_prob))
     copy = int(rng.integers(max(1, dr.kitti_copies)))
+    mixed, gain = float(rng.uniform(*dr.mixed_pixel_prob)), float(rng.uniform(*dr.intensity_gain))
+    # Drawn last and only when it can matter, so every other sequence (and every one at the default 0) keeps its
+    # stream.
+    full = kitti and dr.kitti_full_prob > 0 and bool(rng.random() < dr.kitti_full_prob)
     return SensorDraw(model=name, lidar=lidar, height=height, pitch=pitch, roll=roll,
-                      dz=height - float(cfg.lidar.height), dead_beams=dead,
-                      mixed_pixel_prob=float(rng.uniform(*dr.mixed_pixel_prob)), mixed_pixel_jump=dr.mixed_pixel_jump,
-                      intensity_gain=float(rng.uniform(*dr.intensity_gain)), intensity=model.intensity, kitti=kitti,
-                      **_kitti_crop(dr, copy))
+                      dz=height - float(cfg.lidar.height), dead_beams=dead, mixed_pixel_prob=mixed,
+                      mixed_pixel_jump=dr.mixed_pixel_jump, intensity_gain=gain, intensity=model.intensity, kitti=kitti,
+                      **({} if full else _kitti_crop(dr, copy)))
 
 
 def kitti_draw(cfg: SimConfig, rng: np.random.Generator) -> SensorDraw:
