@@ -137,5 +137,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return report_main("box_errors", lambda: run(args.export_dir, args.split_dir, args.every, args.score),
                        lambda rep: f"box errors ({args.export_dir} on {args.split_dir}):\n{_format(rep)}", args.out)
 
+
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -132,5 +132,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return report_main("camera_recall", lambda: run(args.export_dir, args.json, sorted(args.scores)),
                        lambda rep: f"camera recall ({args.export_dir} on {args.json}):\n{_format(rep)}", args.out)
 
+
 if __name__ == "__main__":
     raise SystemExit(main())
