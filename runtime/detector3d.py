@@ -34,8 +34,8 @@ from .points import clean_points
 from .postprocess3d import PostProcess3DParams, postprocess_candidates
 from .voxelize import PillarBuffers, PillarGrid, decorate, pillar_means, voxelize
 
-__all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "OPTIONAL_OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs", "crop_to_range",
-           "decode_tanet_outputs"]
+__all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "OPTIONAL_OUTPUT_NAMES", "INPUT_NAMES", "Detector3D", "pillar_inputs",
+           "crop_to_range", "decode_tanet_outputs"]
 
 log = logging.getLogger(__name__)
 

@@ -25,6 +25,7 @@ __all__ = [
     "KINDS",
     "pair_overlap",
     "bev_intersection_area",
+    "bev_near_rows",
     "iou_bev",
     "giou_bev",
     "pair_iou_bev",
@@ -452,6 +453,28 @@ def _candidates(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ci, cj = np.nonzero(dist2 <= (ra[:, None] + rb[None, :] + 1e-6) ** 2)
     touching = ~_bev_separated_pairs(a[ci], b[cj])
     return ci[touching], cj[touching]
+
+
+def bev_near_rows(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: the boxes of ``boxes_a`` whose BEV bounding circle meets that of at least one of ``boxes_b``
+    (:func:`bev_intersection_area`'s first test; every other row overlaps none of ``boxes_b``). Sorted by x, each
+    box of ``boxes_b`` tests only the rows within reach in x."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    near = np.zeros(len(a), bool)
+    if len(a) == 0 or len(b) == 0:
+        return near
+    ra = 0.5 * np.hypot(a[:, 3], a[:, 4])
+    rb = 0.5 * np.hypot(b[:, 3], b[:, 4])
+    order = np.argsort(a[:, 0], kind="stable")
+    xs = a[order, 0]
+    reach = ra.max() + 1e-6
+    for k in range(len(b)):
+        r = reach + rb[k]
+        lo, hi = np.searchsorted(xs, [b[k, 0] - r, b[k, 0] + r], side="left")
+        idx = order[lo:hi]
+        d2 = (a[idx, 0] - b[k, 0]) ** 2 + (a[idx, 1] - b[k, 1]) ** 2
+        near[idx[d2 <= (ra[idx] + rb[k] + 1e-6) ** 2]] = True
+    return near
 
 
 def bev_intersection_area(boxes_a: np.ndarray, boxes_b: np.ndarray, chunk: int = _CHUNK) -> np.ndarray:

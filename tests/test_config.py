@@ -164,7 +164,8 @@ def test_tanet_cpu_long_is_tanet_cpu_at_twice_the_steps():
     long = configs.to_dataclass(configs.compose_config(["detector=tanet_ped", "trainer=tanet_cpu_long"]))
     assert (long.trainer.steps, long.trainer.eval_every) == (2 * short.trainer.steps, short.trainer.eval_every)
     assert long.detector == short.detector
-    assert dataclasses.replace(long.trainer, steps=short.trainer.steps, eval_every=short.trainer.eval_every) == short.trainer
+    same_schedule = dataclasses.replace(long.trainer, steps=short.trainer.steps, eval_every=short.trainer.eval_every)
+    assert same_schedule == short.trainer
 
 
 def test_sim_overrides_fail_naming_the_key():

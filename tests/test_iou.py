@@ -11,6 +11,7 @@ from runtime.boxes import bev_corners, transform_boxes
 from runtime.iou import (
     _pairwise_hull_area,
     bev_intersection_area,
+    bev_near_rows,
     giou_3d,
     intersection_volume,
     iou_3d,
@@ -359,3 +360,19 @@ def test_both_hull_strategies_agree() -> None:
     P = len(a)
     pts = np.stack([np.concatenate([x[:P], x[P:]], axis=1), np.concatenate([y[:P], y[P:]], axis=1)], axis=2)
     np.testing.assert_allclose(_polygon_area(hx, hy, hv), _hull_area_chain(pts), rtol=1e-12, atol=1e-12)
+
+
+def test_bev_near_rows_is_the_bounding_circle_test() -> None:
+    """bev_near_rows flags exactly the rows whose bounding circle meets one of the other set's (the dense test),
+    and a row it does not flag overlaps nothing."""
+    rng = np.random.default_rng(5)
+    a = np.column_stack([rng.uniform(-6, 6, (400, 2)), np.zeros(400), rng.uniform(0.2, 1.5, (400, 2)),
+                         np.ones(400), rng.uniform(-np.pi, np.pi, 400)])
+    b = a[rng.choice(400, 7, replace=False)] + np.r_[0.3, -0.2, 0, 0, 0, 0, 0.4]
+    ra, rb = 0.5 * np.hypot(a[:, 3], a[:, 4]), 0.5 * np.hypot(b[:, 3], b[:, 4])
+    d2 = (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
+    dense = (d2 <= (ra[:, None] + rb[None, :] + 1e-6) ** 2).any(axis=1)
+    near = bev_near_rows(a, b)
+    np.testing.assert_array_equal(near, dense)
+    assert 0 < near.sum() < len(a) and not iou_bev(a[~near], b).any()
+    assert not bev_near_rows(a, np.zeros((0, 7))).any() and len(bev_near_rows(np.zeros((0, 7)), b)) == 0

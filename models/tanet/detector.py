@@ -25,7 +25,6 @@ __all__ = ["OUTPUT_NAMES", "IOU_OUTPUT", "TANetPed", "TANetPedExport", "predict"
 # OUTPUT_NAMES, then IOU_OUTPUT for a model with an IoU branch. Their home is runtime.detector3d, which reads them.
 
 
-
 def _full_precision(device_type: str) -> ContextManager[None]:
     """Autocast switched off inside, where it is on; a no-op otherwise (so tracing and ONNX export are unchanged)."""
     if torch.is_autocast_enabled(device_type):

@@ -7,7 +7,8 @@ ground truth, box targets encoded relative to the coarse box, direction targets 
 They are computed in numpy on the detached coarse predictions after the forward pass
 (:func:`fine_targets`, or both at once with :func:`build_targets`), so no gradient flows through the FR
 anchors, exactly as for fixed anchors. The CR targets need only the sample, so training assigns them in the
-DataLoader worker, beside the step (:func:`compact_targets` keeps what it sends small). A coarse box that decodes to a non-finite value is ignored (label -1).
+DataLoader worker, beside the step (:func:`compact_targets` keeps what it sends small). A coarse box that decodes
+to a non-finite value is ignored (label -1).
 
 Rules (:func:`assign_targets`), for anchors ``(A, 7)`` and ground truth ``(M, 7)`` with ignore flags ``(M,)``
 (ignore boxes: ``Person_sitting``, ``Cyclist``, ``DontCare``, ... decided by the dataset):
@@ -29,7 +30,7 @@ from torch import Tensor
 
 from runtime.box_coding import decode_boxes, direction_target, encode_boxes
 from runtime.detector3d import IOU_OUTPUT
-from runtime.iou import iou_bev, pair_overlap
+from runtime.iou import bev_near_rows, iou_bev, pair_overlap
 
 __all__ = ["AssignedTargets", "TargetAssigner", "assign_targets", "fine_targets", "fine_iou_targets", "build_targets",
            "compact_targets"]
@@ -110,7 +111,7 @@ def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optiona
     matched = np.full(A, -1, np.int64)
     # Only anchors whose BEV bounding circle meets a box's can overlap it: the IoUs are computed for those rows
     # (a few hundred of the 20 000), every other row has IoU 0 with every box (the same labels as the dense rule).
-    near = _near_rows(anchors, gt)
+    near = bev_near_rows(anchors, gt)
     sub = anchors[near]
     care_idx = np.flatnonzero(~ignore)
     if len(care_idx):
@@ -147,26 +148,6 @@ def assign_targets(anchors: np.ndarray, gt_boxes: np.ndarray, gt_ignore: Optiona
         box_targets[p] = encode_boxes(gt[matched[p]], anchors[p])
         dir_targets[p] = direction_target(gt[matched[p], 6], dir_offset, num_dir_bins)
     return AssignedTargets(labels, box_targets, dir_targets, matched)
-
-
-def _near_rows(anchors: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """``(A,)`` bool: the anchors whose BEV bounding circle meets the bounding circle of at least one of ``gt``
-    (the others overlap none of them). Sorted by x, each box tests only the anchors within reach in x."""
-    near = np.zeros(len(anchors), bool)
-    if len(anchors) == 0 or len(gt) == 0:
-        return near
-    ra = 0.5 * np.hypot(anchors[:, 3], anchors[:, 4])
-    rb = 0.5 * np.hypot(gt[:, 3], gt[:, 4])
-    order = np.argsort(anchors[:, 0], kind="stable")
-    xs = anchors[order, 0]
-    reach = ra.max() + 1e-6
-    for k in range(len(gt)):
-        r = reach + rb[k]
-        lo, hi = np.searchsorted(xs, [gt[k, 0] - r, gt[k, 0] + r], side="left")
-        idx = order[lo:hi]
-        d2 = (anchors[idx, 0] - gt[k, 0]) ** 2 + (anchors[idx, 1] - gt[k, 1]) ** 2
-        near[idx[d2 <= (ra[idx] + rb[k] + 1e-6) ** 2]] = True
-    return near
 
 
 def fine_targets(assigner: TargetAssigner, coarse_deltas: np.ndarray, anchors: np.ndarray, gt_boxes: np.ndarray,
