@@ -1,13 +1,14 @@
 """evaluation.camera_recall: recall at IoU 0.5 by COCO size class and false boxes per image."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from datasets.coco import CocoImageEntry, write_coco_json
+from datasets.sample import Boxes2D
 from evaluation.camera_recall import main, match_image, summarise
 
 
@@ -52,16 +53,12 @@ def test_the_cli_names_a_missing_export(tmp_path: Path, caplog: pytest.LogCaptur
 
 
 def write_coco(folder: Path, images: list, boxes: list) -> Path:
-    """A minimal COCO person json for ``images`` (RGB uint8) with per-image ``(N, 4)`` x1, y1, x2, y2 boxes."""
+    """A COCO person json (the project's writer, :func:`datasets.coco.write_coco_json`) for ``images`` (RGB uint8),
+    written as PNGs beside it, with per-image ``(N, 4)`` x1, y1, x2, y2 boxes."""
     folder.mkdir(parents=True, exist_ok=True)
-    imgs, anns = [], []
+    entries = []
     for i, (im, bx) in enumerate(zip(images, boxes), start=1):
         cv2.imwrite(str(folder / f"{i}.png"), cv2.cvtColor(im, cv2.COLOR_RGB2BGR))
-        imgs.append({"id": i, "file_name": f"{i}.png", "width": im.shape[1], "height": im.shape[0]})
-        for x1, y1, x2, y2 in bx:
-            anns.append({"id": len(anns) + 1, "image_id": i, "category_id": 1, "iscrowd": 0,
-                         "bbox": [x1, y1, x2 - x1, y2 - y1], "area": (x2 - x1) * (y2 - y1)})
-    path = folder / "coco.json"
-    path.write_text(json.dumps({"images": imgs, "annotations": anns,
-                                "categories": [{"id": 1, "name": "person"}]}))
-    return path
+        boxes2d = Boxes2D.create(np.asarray(bx).reshape(-1, 4))
+        entries.append(CocoImageEntry(f"{i}.png", im.shape[1], im.shape[0], boxes2d))
+    return write_coco_json(folder / "coco.json", entries)
